@@ -1,0 +1,59 @@
+"""How a joint observation and a joint action are laid out across agents.
+
+Every joint interface of the package (``JointActionWrapper``, the batched MPE vector envs) exposes
+an ``agent_layout`` attribute built by :func:`make_agent_layout`. MADDPG reads it to build one actor per
+agent and a joint critic, and stores it in the policy's constructor parameters so that a saved model
+can be loaded without an environment.
+"""
+
+from collections.abc import Sequence
+from typing import Any
+
+AgentLayout = dict[str, Any]
+
+
+def make_agent_layout(
+    agents: Sequence[str],
+    obs_dims: Sequence[int],
+    action_dims: Sequence[int],
+    state_dim: int | None = None,
+) -> AgentLayout:
+    """
+    Describe a joint observation ``[o_1, ..., o_N, (state)]`` and a joint action ``[a_1, ..., a_N]``.
+
+    :param agents: the agents' names, in the order of the joint vectors
+    :param obs_dims: each agent's (flat) observation size
+    :param action_dims: each agent's (flat) action size
+    :param state_dim: size of a global state appended after the agents' observations, or ``None``.
+        When given, the critic sees that state; otherwise it sees the concatenated observations.
+    :return: a plain dict (JSON-stable, as SB3 saves it) with ``agents`` (list of str), ``obs_slices`` and
+        ``action_slices`` (lists of ``[start, stop]`` pairs, one per agent) and ``critic_obs_slice`` (one
+        ``[start, stop]`` pair)
+    """
+    if not (len(agents) == len(obs_dims) == len(action_dims)) or len(agents) == 0:
+        raise ValueError(
+            f"Need one observation size and one action size per agent, got {len(agents)} agents, "
+            f"{len(obs_dims)} observation sizes and {len(action_dims)} action sizes."
+        )
+    obs_slices, action_slices = [], []
+    start = 0
+    for dim in obs_dims:
+        obs_slices.append([start, start + int(dim)])
+        start += int(dim)
+    n_obs = start
+    start = 0
+    for dim in action_dims:
+        action_slices.append([start, start + int(dim)])
+        start += int(dim)
+    critic_obs_slice = [0, n_obs] if state_dim is None else [n_obs, n_obs + int(state_dim)]
+    return {
+        "agents": [str(agent) for agent in agents],
+        "obs_slices": obs_slices,
+        "action_slices": action_slices,
+        "critic_obs_slice": critic_obs_slice,
+    }
+
+
+def single_agent_layout(obs_dim: int, action_dim: int) -> AgentLayout:
+    """The layout of a plain (single-agent) Gymnasium env: MADDPG then reduces to DDPG."""
+    return make_agent_layout(["agent_0"], [obs_dim], [action_dim])

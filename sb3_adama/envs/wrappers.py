@@ -1,0 +1,165 @@
+"""Adapters from PettingZoo multi-agent envs to the single-agent Gymnasium API that SB3 trains on."""
+
+from typing import Any, SupportsFloat
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from pettingzoo import AECEnv, ParallelEnv
+
+from sb3_adama.envs.layout import AgentLayout, make_agent_layout
+
+_REWARD_MODES = ("mean", "sum")
+
+
+def _flat_box(space: spaces.Space, what: str, agent: str) -> spaces.Box:
+    """Check that ``space`` is a ``Box`` and return it flattened to one dimension."""
+    if isinstance(space, (spaces.Discrete, spaces.MultiDiscrete, spaces.MultiBinary)):
+        raise ValueError(
+            f"Agent {agent!r} has a {type(space).__name__} {what} space; JointActionWrapper and MADDPG need "
+            f"continuous Box {what}s. Use the env's continuous variant (mpe2: `continuous_actions=True`)."
+        )
+    if not isinstance(space, spaces.Box):
+        raise ValueError(
+            f"Agent {agent!r} has a {type(space).__name__} {what} space; JointActionWrapper needs Box {what}s. "
+            f"Flatten it first (for example with a PettingZoo wrapper that maps it to a Box)."
+        )
+    return spaces.Box(
+        low=space.low.reshape(-1).astype(np.float32),
+        high=space.high.reshape(-1).astype(np.float32),
+        dtype=np.float32,
+    )
+
+
+class JointActionWrapper(gym.Env):
+    """
+    A PettingZoo ``ParallelEnv`` of cooperating agents seen as one Gymnasium env with a joint action.
+
+    The observation is the agents' observations concatenated in ``possible_agents`` order (and, with
+    ``append_state=True``, the env's global ``state()`` after them), the action is the agents' actions
+    concatenated in the same order, and the reward is one team reward. This is the centralised view that
+    MADDPG's joint critic (Jiang & Lu, "Adaptive Learning Rates for Multi-Agent Reinforcement Learning",
+    AAMAS 2023, Section 3.1) trains on, while each actor reads only its own slice, described by
+    ``agent_layout``. Agents may differ in observation and action sizes; nothing is padded. Action boxes
+    other than [-1, 1] are fine: SB3 rescales actions to the joint box's bounds.
+
+    ``info`` holds the agents' own rewards under ``"agent_rewards"`` and their infos under
+    ``"agent_infos"``. An episode ends (``terminated`` / ``truncated``) as soon as any agent's does.
+
+    :param env: the PettingZoo parallel env (an AEC env must be converted first with
+        ``pettingzoo.utils.conversions.aec_to_parallel``)
+    :param append_state: append the env's global ``state()`` to the joint observation; the critic then
+        sees the state while each actor keeps its local observation (the MaMuJoCo setting)
+    :param reward: how the agents' rewards become the team reward: ``"mean"`` (default) or ``"sum"``
+    """
+
+    def __init__(self, env: ParallelEnv, append_state: bool = False, reward: str = "mean") -> None:
+        if isinstance(env, AECEnv):
+            raise ValueError(
+                "JointActionWrapper needs a PettingZoo ParallelEnv, got an AEC env. Convert it with "
+                "`pettingzoo.utils.conversions.aec_to_parallel(env)` (or use the module's `parallel_env()`)."
+            )
+        if not all(hasattr(env, name) for name in ("possible_agents", "reset", "step", "action_space")):
+            raise ValueError(
+                f"JointActionWrapper needs a PettingZoo ParallelEnv, got {type(env).__name__}, which lacks "
+                "`possible_agents`, `reset`, `step` or `action_space`."
+            )
+        if reward not in _REWARD_MODES:
+            raise ValueError(f"reward must be one of {_REWARD_MODES}, got {reward!r}.")
+        super().__init__()
+        self.parallel_env = env
+        self.append_state = append_state
+        self.reward_mode = reward
+        self.agents: list[str] = list(env.possible_agents)
+        if len(self.agents) == 0:
+            raise ValueError("The env has no agents (`possible_agents` is empty).")
+
+        obs_boxes = [_flat_box(env.observation_space(agent), "observation", agent) for agent in self.agents]
+        action_boxes = [_flat_box(env.action_space(agent), "action", agent) for agent in self.agents]
+        self._agent_action_spaces = [env.action_space(agent) for agent in self.agents]
+        state_dim = None
+        if append_state:
+            state_space = getattr(env, "state_space", None)
+            if state_space is None:
+                raise ValueError(
+                    f"append_state=True needs the env's global state, but {type(env).__name__} has no "
+                    "`state_space`. Use append_state=False (the critic then sees the joint observation)."
+                )
+            state_box = _flat_box(state_space, "state", "<global state>")
+            obs_boxes.append(state_box)
+            state_dim = state_box.shape[0]
+
+        self.observation_space = spaces.Box(
+            low=np.concatenate([box.low for box in obs_boxes]),
+            high=np.concatenate([box.high for box in obs_boxes]),
+            dtype=np.float32,
+        )
+        self.action_space = spaces.Box(
+            low=np.concatenate([box.low for box in action_boxes]),
+            high=np.concatenate([box.high for box in action_boxes]),
+            dtype=np.float32,
+        )
+        self.agent_layout: AgentLayout = make_agent_layout(
+            self.agents,
+            [box.shape[0] for box in obs_boxes[: len(self.agents)]],
+            [box.shape[0] for box in action_boxes],
+            state_dim=state_dim,
+        )
+        self.metadata = dict(getattr(env, "metadata", {}))
+        self.render_mode = getattr(env, "render_mode", None)
+
+    def _joint_obs(self, observations: dict[str, Any]) -> np.ndarray:
+        missing = [agent for agent in self.agents if agent not in observations]
+        if missing:
+            raise ValueError(
+                f"Agents {missing} have no observation: the agent set changed during the episode. "
+                "JointActionWrapper needs every agent present until the episode ends; wrap the env so that "
+                "finished agents keep acting (or end the episode for all agents at once)."
+            )
+        parts = [np.asarray(observations[agent], dtype=np.float32).reshape(-1) for agent in self.agents]
+        if self.append_state:
+            parts.append(np.asarray(self.parallel_env.state(), dtype=np.float32).reshape(-1))
+        return np.concatenate(parts)
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict]:
+        super().reset(seed=seed)
+        observations, infos = self.parallel_env.reset(seed=seed, options=options)
+        live = list(getattr(self.parallel_env, "agents", self.agents))
+        if sorted(live) != sorted(self.agents):
+            raise ValueError(
+                f"The env started an episode with agents {live}, not its possible_agents {self.agents}. "
+                "JointActionWrapper needs a fixed set of agents for the whole episode."
+            )
+        return self._joint_obs(observations), {"agent_infos": infos}
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, SupportsFloat, bool, bool, dict[str, Any]]:
+        action = np.asarray(action).reshape(-1)
+        if action.shape != self.action_space.shape:
+            raise ValueError(f"Expected a joint action of shape {self.action_space.shape}, got {action.shape}.")
+        actions = {
+            agent: action[start:stop].reshape(space.shape).astype(space.dtype)
+            for agent, (start, stop), space in zip(
+                self.agents, self.agent_layout["action_slices"], self._agent_action_spaces
+            )
+        }
+        observations, rewards, terminations, truncations, infos = self.parallel_env.step(actions)
+        agent_rewards = {agent: float(rewards.get(agent, 0.0)) for agent in self.agents}
+        values = list(agent_rewards.values())
+        team_reward = float(np.sum(values)) if self.reward_mode == "sum" else float(np.mean(values))
+        terminated = any(bool(terminations.get(agent, False)) for agent in self.agents)
+        truncated = any(bool(truncations.get(agent, False)) for agent in self.agents)
+        if not (terminated or truncated):
+            absent = [agent for agent in self.agents if agent not in rewards or agent not in observations]
+            if absent:
+                raise ValueError(
+                    f"Agents {absent} left the episode without terminating or truncating: the agent set changed "
+                    "during the episode, which JointActionWrapper does not support."
+                )
+        joint_obs = self._joint_obs(observations)
+        return joint_obs, team_reward, terminated, truncated, {"agent_rewards": agent_rewards, "agent_infos": infos}
+
+    def render(self) -> Any:
+        return self.parallel_env.render()
+
+    def close(self) -> None:
+        self.parallel_env.close()

@@ -1,0 +1,519 @@
+"""Single-critic MADDPG with learning rates from a pluggable controller (AdaMa)."""
+
+import io
+import pathlib
+import warnings
+from collections.abc import Iterable
+from typing import Any, ClassVar, TypeVar
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.noise import ActionNoise
+from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, RolloutReturn, TrainFreq, TrainFrequencyUnit
+from stable_baselines3.common.utils import polyak_update
+from stable_baselines3.common.vec_env import VecEnv
+from torch.func import functional_call, jvp
+from torch.nn import functional as F
+
+from sb3_adama.common.lr_controllers import LRController, make_lr_controller
+from sb3_adama.common.optim_directions import update_direction
+from sb3_adama.envs.layout import single_agent_layout
+from sb3_adama.maddpg.policies import MADDPGPolicy, MlpPolicy
+
+SelfMADDPG = TypeVar("SelfMADDPG", bound="MADDPG")
+
+# Version of the extra state MADDPG saves beside SB3's (random generators, exploration position).
+_SAVE_FORMAT_VERSION = 1
+
+
+def _dot(xs: Iterable[th.Tensor], ys: Iterable[th.Tensor]) -> th.Tensor:
+    """Inner product of two parameter lists, as one scalar tensor."""
+    return sum((x * y).sum() for x, y in zip(xs, ys))  # type: ignore[return-value]
+
+
+class MADDPG(OffPolicyAlgorithm):
+    """
+    Single-critic MADDPG whose learning rates come from a controller, by default AdaMa.
+
+    Paper: Jiechuan Jiang and Zongqing Lu, "Adaptive Learning Rates for Multi-Agent Reinforcement
+    Learning", AAMAS 2023 (MADDPG: Lowe et al., NeurIPS 2017). One deterministic actor per agent and one
+    joint critic Q(o, a) shared by the team (Section 3.1); every gradient of a step is taken at the same
+    pre-update parameters (a simultaneous update, Algorithm 1), and the critic's rate l_c and the actors'
+    rates l_a come from ``lr_controller`` before each parameter step (Section 3.2-3.4).
+
+    The env is a joint-action view of a cooperative multi-agent env (``sb3_adama.envs.JointActionWrapper``
+    or a vector env with the same layout); a plain single-agent Box env trains as one agent (DDPG).
+
+    :param policy: the policy model to use (``"MlpPolicy"``)
+    :param env: the environment to learn from (if registered in Gymnasium, can be str)
+    :param learning_rate: the learning-rate budget l = l_c + ||l_a|| given to the controller when
+        ``lr_controller`` is a name and ``lr_controller_kwargs`` does not set it (``"fixed"``: l_c = ||l_a|| = l / 2)
+    :param lr_controller: the learning-rate controller: an ``LRController`` instance or one of the names
+        ``"adama"``, ``"fixed"``, ``"adaptive_direction"``, ``"adaptive_magnitude"``
+    :param lr_controller_kwargs: keyword arguments of the named controller
+    :param buffer_size: size of the replay buffer
+    :param learning_starts: how many steps to collect with uniform random actions before learning starts
+    :param batch_size: minibatch size of each gradient step (1024, Table 1)
+    :param tau: the Polyak coefficient of the target update (1.0 = hard copy)
+    :param gamma: the discount factor
+    :param train_freq: update the model every ``train_freq`` steps, or pass a tuple like ``(1, "episode")``
+        (the default: one update per finished episode, as the paper). With several envs, episodes finished
+        by any env count, so the update rate per episode stays the same.
+    :param gradient_steps: gradient steps per ``train_freq`` (-1: as many as env steps collected)
+    :param target_update_interval: update the targets every this many gradient steps
+        (``tau=1.0, target_update_interval=20``: the paper's MPE setting; ``tau=0.02, target_update_interval=1``:
+        its MuJoCo setting)
+    :param exploration_initial_eps: initial weight eps of the uniform noise in (1 - eps) a + eps U[-1, 1]
+        (Section 4.6)
+    :param exploration_final_eps: final eps
+    :param exploration_episodes: episodes over which eps is annealed linearly, then kept constant
+    :param action_noise: extra action noise added after the eps-mixture (none by default)
+    :param replay_buffer_class: replay buffer class to use (``None``: SB3's ``ReplayBuffer``)
+    :param replay_buffer_kwargs: keyword arguments of the replay buffer
+    :param optimize_memory_usage: SB3's memory-efficient replay buffer
+    :param n_steps: n-step returns (SB3's ``NStepReplayBuffer``) when > 1
+    :param stats_window_size: window of episodes for the rollout statistics
+    :param tensorboard_log: the log location for tensorboard (if None, no logging)
+    :param policy_kwargs: arguments of the policy (``net_arch``, ``activation_fn``, ``optimizer_class``,
+        ``optimizer_kwargs``; ``agent_layout`` is filled from the env)
+    :param verbose: verbosity level: 0 none, 1 info, 2 debug
+    :param seed: seed of the pseudo-random generators
+    :param device: device (cpu, cuda, ...) on which the code should run
+    :param _init_setup_model: whether or not to build the network at the creation of the instance
+    """
+
+    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MlpPolicy": MlpPolicy}
+    policy: MADDPGPolicy
+
+    def __init__(
+        self,
+        policy: str | type[MADDPGPolicy],
+        env: GymEnv | str | None,
+        learning_rate: float = 2e-2,
+        lr_controller: str | LRController = "adama",
+        lr_controller_kwargs: dict[str, Any] | None = None,
+        buffer_size: int = 1_000_000,
+        learning_starts: int = 1024,
+        batch_size: int = 1024,
+        tau: float = 1.0,
+        gamma: float = 0.95,
+        train_freq: int | tuple[int, str] = (1, "episode"),
+        gradient_steps: int = 1,
+        target_update_interval: int = 20,
+        exploration_initial_eps: float = 1.0,
+        exploration_final_eps: float = 0.1,
+        exploration_episodes: int = 10_000,
+        action_noise: ActionNoise | None = None,
+        replay_buffer_class: type[ReplayBuffer] | None = None,
+        replay_buffer_kwargs: dict[str, Any] | None = None,
+        optimize_memory_usage: bool = False,
+        n_steps: int = 1,
+        stats_window_size: int = 100,
+        tensorboard_log: str | None = None,
+        policy_kwargs: dict[str, Any] | None = None,
+        verbose: int = 0,
+        seed: int | None = None,
+        device: th.device | str = "auto",
+        _init_setup_model: bool = True,
+    ) -> None:
+        if callable(learning_rate) or not np.isfinite(learning_rate) or learning_rate <= 0:
+            raise ValueError(
+                f"learning_rate must be a positive float (the rate budget l handed to the lr_controller), got "
+                f"{learning_rate!r}. MADDPG's rates come from its lr_controller, not from a schedule."
+            )
+        if target_update_interval < 1:
+            raise ValueError(f"target_update_interval must be >= 1, got {target_update_interval}.")
+        if not 0.0 <= exploration_final_eps <= 1.0 or not 0.0 <= exploration_initial_eps <= 1.0:
+            raise ValueError("exploration_initial_eps and exploration_final_eps must lie in [0, 1].")
+        if exploration_episodes < 0:
+            raise ValueError(f"exploration_episodes must be >= 0, got {exploration_episodes}.")
+        super().__init__(
+            policy,
+            env,
+            float(learning_rate),
+            buffer_size,
+            learning_starts,
+            batch_size,
+            tau,
+            gamma,
+            train_freq,
+            gradient_steps,
+            action_noise=action_noise,
+            replay_buffer_class=replay_buffer_class,
+            replay_buffer_kwargs=replay_buffer_kwargs,
+            optimize_memory_usage=optimize_memory_usage,
+            n_steps=n_steps,
+            policy_kwargs=policy_kwargs,
+            stats_window_size=stats_window_size,
+            tensorboard_log=tensorboard_log,
+            verbose=verbose,
+            device=device,
+            seed=seed,
+            sde_support=False,
+            supported_action_spaces=(spaces.Box,),
+            support_multi_env=True,
+        )
+        self.lr_controller = make_lr_controller(lr_controller, lr_controller_kwargs, float(learning_rate))
+        self.lr_controller_kwargs = lr_controller_kwargs
+        self.target_update_interval = target_update_interval
+        self.exploration_initial_eps = exploration_initial_eps
+        self.exploration_final_eps = exploration_final_eps
+        self.exploration_episodes = exploration_episodes
+        # Episodes finished since the model was created: the position of the exploration schedule.
+        self._n_finished_episodes = 0
+        if _init_setup_model:
+            self._setup_model()
+
+    # ------------------------------------------------------------------ set-up and persistence
+
+    def _setup_model(self) -> None:
+        saved_random_state = self.__dict__.pop("_saved_random_state", None)
+        seed = self.seed
+        if saved_random_state is not None:
+            # A load: SB3 would re-seed every generator (and the env) here; the saved states replace that.
+            self.seed = None
+        if "agent_layout" not in self.policy_kwargs:
+            self.policy_kwargs["agent_layout"] = self._agent_layout_from_env()
+        self._rng = np.random.default_rng(self.seed)
+        super()._setup_model()
+        self.seed = seed
+        if saved_random_state is not None:
+            self._set_random_state(saved_random_state)
+        self.actors = self.policy.actors
+        self.critic = self.policy.critic
+        self.lr_controller.setup(self.policy.n_agents)
+        self._hessian_is_zero = self.policy.critic_is_piecewise_linear
+        if getattr(self.lr_controller, "order", None) == 2 and self._hessian_is_zero:
+            warnings.warn(
+                "AdaMa order=2 with a piecewise-linear critic (ReLU-like activations): the critic's action "
+                "Hessian is zero almost everywhere, so the second-order term vanishes and order 2 equals order 1. "
+                "Use order='lookahead', or a smooth critic (policy_kwargs=dict(activation_fn=th.nn.Tanh)).",
+                stacklevel=2,
+            )
+        self._apply_learning_rates()
+
+    def _agent_layout_from_env(self) -> dict[str, Any]:
+        if self.env is not None:
+            try:
+                return self.env.get_attr("agent_layout")[0]
+            except AttributeError:
+                pass
+        return single_agent_layout(self.observation_space.shape[0], self.action_space.shape[0])
+
+    def set_random_seed(self, seed: int | None = None) -> None:
+        super().set_random_seed(seed)
+        if seed is not None:
+            self._rng = np.random.default_rng(seed)
+
+    def _get_random_state(self) -> dict[str, Any]:
+        """Every generator training draws from: exploration noise (ours), replay sampling (numpy's global), torch."""
+        return {
+            "version": _SAVE_FORMAT_VERSION,
+            "exploration": self._rng.bit_generator.state,
+            "numpy_global": np.random.get_state(),
+            "torch": th.get_rng_state().numpy(),
+        }
+
+    def _set_random_state(self, state: dict[str, Any]) -> None:
+        if state.get("version") != _SAVE_FORMAT_VERSION:
+            raise ValueError(
+                f"This model was saved with MADDPG state format {state.get('version')}, this version of sb3-adama "
+                f"reads format {_SAVE_FORMAT_VERSION}. Load it with the sb3-adama version that saved it."
+            )
+        self._rng = np.random.default_rng()
+        self._rng.bit_generator.state = state["exploration"]
+        np.random.set_state(state["numpy_global"])
+        th.set_rng_state(th.from_numpy(np.asarray(state["torch"], dtype=np.uint8)))
+
+    def save(
+        self,
+        path: str | pathlib.Path | io.BufferedIOBase,
+        exclude: Iterable[str] | None = None,
+        include: Iterable[str] | None = None,
+    ) -> None:
+        """
+        Save the model: networks, targets, optimizers' states, the lr_controller's state, the exploration
+        schedule and every random generator's state, so that training continues exactly where it stopped
+        (use ``save_replay_buffer`` too for that).
+
+        :param path: path to the file where the model should be saved
+        :param exclude: names of attributes that should be excluded in addition to the default ones
+        :param include: names of attributes that might be excluded but should be included anyway
+        """
+        self._saved_random_state = self._get_random_state()
+        try:
+            super().save(path, exclude=exclude, include=include)
+        finally:
+            del self._saved_random_state
+
+    def _excluded_save_params(self) -> list[str]:
+        return [*super()._excluded_save_params(), "actors", "critic", "_rng"]
+
+    def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
+        return ["policy", "policy.critic_optimizer", "policy.actors_optimizer"], []
+
+    # ------------------------------------------------------------------ exploration and collection
+
+    @property
+    def exploration_rate(self) -> float:
+        """The current eps of the (1 - eps) a + eps U[-1, 1] exploration (Section 4.6)."""
+        if self.exploration_episodes == 0:
+            return self.exploration_final_eps
+        fraction = min(1.0, self._n_finished_episodes / self.exploration_episodes)
+        return self.exploration_initial_eps + fraction * (self.exploration_final_eps - self.exploration_initial_eps)
+
+    def _sample_action(
+        self,
+        learning_starts: int,
+        action_noise: ActionNoise | None = None,
+        n_envs: int = 1,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        # The noise is drawn at every step, warm-up included, so a run's random stream does not depend on
+        # when learning starts.
+        noise = self._rng.uniform(-1.0, 1.0, size=(n_envs, *self.action_space.shape))
+        if self.num_timesteps < learning_starts:
+            scaled_action = noise
+        else:
+            assert self._last_obs is not None, "self._last_obs was not set"
+            with th.no_grad():
+                obs, _ = self.policy.obs_to_tensor(self._last_obs)
+                action = self.policy(obs).cpu().numpy()
+            eps = self.exploration_rate
+            scaled_action = (1.0 - eps) * action + eps * noise
+            if action_noise is not None:
+                scaled_action = scaled_action + action_noise()
+        buffer_action = np.clip(scaled_action, -1.0, 1.0).astype(np.float32)
+        return self.policy.unscale_action(buffer_action), buffer_action
+
+    def _store_transition(
+        self,
+        replay_buffer: ReplayBuffer,
+        buffer_action: np.ndarray,
+        new_obs: np.ndarray | dict[str, np.ndarray],
+        reward: np.ndarray,
+        dones: np.ndarray,
+        infos: list[dict[str, Any]],
+    ) -> None:
+        self._n_finished_episodes += int(np.sum(dones))
+        super()._store_transition(replay_buffer, buffer_action, new_obs, reward, dones, infos)
+
+    def _on_step(self) -> None:
+        self.logger.record("rollout/exploration_rate", self.exploration_rate)
+
+    def collect_rollouts(
+        self,
+        env: VecEnv,
+        callback: BaseCallback,
+        train_freq: TrainFreq,
+        replay_buffer: ReplayBuffer,
+        action_noise: ActionNoise | None = None,
+        learning_starts: int = 0,
+        log_interval: int | None = None,
+    ) -> RolloutReturn:
+        if env.num_envs == 1 or train_freq.unit == TrainFrequencyUnit.STEP:
+            return super().collect_rollouts(
+                env, callback, train_freq, replay_buffer, action_noise, learning_starts, log_interval
+            )
+        # SB3 counts episodes with one env only: with several, step them together until enough episodes
+        # (from any env) have finished.
+        one_step = TrainFreq(1, TrainFrequencyUnit.STEP)
+        n_steps = n_episodes = 0
+        while n_episodes < train_freq.frequency:
+            rollout = super().collect_rollouts(
+                env, callback, one_step, replay_buffer, action_noise, learning_starts, log_interval
+            )
+            n_steps += rollout.episode_timesteps
+            n_episodes += rollout.n_episodes
+            if not rollout.continue_training:
+                return RolloutReturn(n_steps, n_episodes, continue_training=False)
+        return RolloutReturn(n_steps, n_episodes, continue_training=True)
+
+    def learn(
+        self: SelfMADDPG,
+        total_timesteps: int,
+        callback: MaybeCallback = None,
+        log_interval: int = 4,
+        tb_log_name: str = "MADDPG",
+        reset_num_timesteps: bool = True,
+        progress_bar: bool = False,
+    ) -> SelfMADDPG:
+        total_timesteps, callback = self._setup_learn(
+            total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar
+        )
+        callback.on_training_start(locals(), globals())
+        assert self.env is not None and isinstance(self.train_freq, TrainFreq)
+        while self.num_timesteps < total_timesteps:
+            rollout = self.collect_rollouts(
+                self.env,
+                train_freq=self.train_freq,
+                action_noise=self.action_noise,
+                callback=callback,
+                learning_starts=self.learning_starts,
+                replay_buffer=self.replay_buffer,  # type: ignore[arg-type]
+                log_interval=log_interval,
+            )
+            if not rollout.continue_training:
+                break
+            if self.num_timesteps > self.learning_starts:
+                gradient_steps = self._gradient_steps_for(rollout)
+                if gradient_steps > 0:
+                    self.train(gradient_steps=gradient_steps, batch_size=self.batch_size)
+        callback.on_training_end()
+        return self
+
+    def _gradient_steps_for(self, rollout: RolloutReturn) -> int:
+        """``gradient_steps`` per ``train_freq``; with episodes as the unit, per ``frequency`` finished episodes."""
+        assert isinstance(self.train_freq, TrainFreq)
+        if self.gradient_steps < 0:
+            return rollout.episode_timesteps
+        if self.train_freq.unit == TrainFrequencyUnit.EPISODE:
+            return self.gradient_steps * max(1, round(rollout.n_episodes / self.train_freq.frequency))
+        return self.gradient_steps
+
+    # ------------------------------------------------------------------ the update
+
+    def _apply_learning_rates(self) -> None:
+        """Give the optimizers the controller's rates: the only place rates come from."""
+        self.policy.critic_optimizer.param_groups[0]["lr"] = float(self.lr_controller.critic_lr)
+        for group, lr in zip(self.policy.actors_optimizer.param_groups, self.lr_controller.actor_lrs):
+            group["lr"] = float(lr)
+
+    def _update_learning_rate(self, optimizers: list[th.optim.Optimizer] | th.optim.Optimizer) -> None:
+        # SB3's schedule would overwrite the controller's rates.
+        self._apply_learning_rates()
+
+    def train(self, gradient_steps: int, batch_size: int = 1024) -> None:
+        self.policy.set_training_mode(True)
+        critic_params = list(self.critic.parameters())
+        actor_params = [list(actor.parameters()) for actor in self.actors]
+        critic_losses, actor_objectives = [], []
+        for _ in range(gradient_steps):
+            self._n_updates += 1
+            data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[union-attr]
+            discounts = data.discounts if data.discounts is not None else self.gamma
+
+            # TD target y = r + gamma (1 - done) Q^-(o', pi^-(o')) and TD loss delta(phi) (Section 3.1).
+            with th.no_grad():
+                next_q = self.policy.critic_target(data.next_observations, self.policy.target_action(data.next_observations))
+                target_q = data.rewards + (1.0 - data.dones) * discounts * next_q
+            critic_loss = F.mse_loss(self.critic(data.observations, data.actions), target_q)
+            critic_grads = th.autograd.grad(critic_loss, critic_params)
+
+            # Actors' objective J = mean Q(o, pi_1(o_1), ..., pi_N(o_N)), its gradients g_i = dJ/dtheta_i and the
+            # contributions the controller asks for, all at the same pre-update parameters.
+            objective, actor_grads, critic_contribution, actor_contributions = self._actor_gradients_and_contributions(
+                data.observations, critic_grads
+            )
+
+            # Learning-rate step: eq. (2) for l_c and ||l_a||, then eq. (1) or (3) for the direction of l_a.
+            self.lr_controller.step(critic_contribution, actor_contributions)
+            self._apply_learning_rates()
+
+            # Parameter steps: phi <- phi - l_c d(delta)/d(phi), theta_i <- theta_i + l_a_i g_i (Algorithm 1, 12-13),
+            # through the optimizers (plain SGD is exactly these formulas).
+            for param, grad in zip(critic_params, critic_grads):
+                param.grad = grad
+            for params, grads in zip(actor_params, actor_grads):
+                for param, grad in zip(params, grads):
+                    param.grad = -grad
+            self.policy.critic_optimizer.step()
+            self.policy.actors_optimizer.step()
+
+            # Target step (Algorithm 1, 14): Polyak averaging every target_update_interval gradient steps.
+            if self._n_updates % self.target_update_interval == 0:
+                polyak_update(critic_params, self.policy.critic_target.parameters(), self.tau)
+                polyak_update(self.actors.parameters(), self.policy.actors_target.parameters(), self.tau)
+
+            critic_losses.append(critic_loss.item())
+            actor_objectives.append(objective.item())
+
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        self.logger.record("train/critic_loss", float(np.mean(critic_losses)))
+        self.logger.record("train/actor_loss", -float(np.mean(actor_objectives)))
+
+    def _actor_gradients_and_contributions(
+        self, obs: th.Tensor, critic_grads: tuple[th.Tensor, ...]
+    ) -> tuple[th.Tensor, list[tuple[th.Tensor, ...]], float | None, np.ndarray | None]:
+        """
+        J, the actors' gradients g_i, and the contributions the controller needs (``None`` for the others).
+
+        One backward pass of J, split at the joint action: dJ/da (and dJ/dphi, for the critic contribution)
+        through the critic, then g_i through the actors. With ``direction="optimizer"`` the step per unit of
+        learning rate is the optimizer's update direction p (for plain SGD, p is the gradient itself):
+
+        - critic contribution c = |<p_c, dJ/dphi>| with p_c the critic's direction for d(delta)/d(phi) (eq. 2);
+        - actor contributions, by the controller's ``order``, with u_i = (da_i/dtheta_i) p_i per sample and
+          v = sum_j l_a_j u_j: ``1``: d_i = <g_i, p_i> (eq. 1); ``2``: d_i = <g_i, p_i> + mean u_i^T (H v)_i with
+          H the critic's Hessian in the actions (eq. 3, one Hessian-vector product); ``"lookahead"``:
+          d_i = mean <dQ/da_i at (o, pi(o) + v), u_i>.
+
+        :param obs: the minibatch of joint observations
+        :param critic_grads: d(delta)/d(phi), the TD loss gradient
+        :return: J, the g_i (one tuple of tensors per agent), c, d
+        """
+        controller = self.lr_controller
+        need_c = controller.needs_critic_contribution
+        need_d = controller.needs_actor_contributions
+        order = getattr(controller, "order", 1)
+        hessian_term = need_d and order == 2 and not self._hessian_is_zero
+        critic_params = list(self.critic.parameters())
+        actor_params = [list(actor.parameters()) for actor in self.actors]
+
+        actions_pi = self.policy(obs)
+        actions = actions_pi.detach().requires_grad_(True)
+        objective = self.critic(obs, actions).mean()
+        grads = th.autograd.grad(objective, [actions, *critic_params] if need_c else [actions], create_graph=hessian_term)
+        dj_da, dj_dphi = grads[0], grads[1:]
+        flat_actor_grads = th.autograd.grad(actions_pi, [p for params in actor_params for p in params], dj_da.detach())
+        actor_grads, start = [], 0
+        for params in actor_params:
+            actor_grads.append(flat_actor_grads[start : start + len(params)])
+            start += len(params)
+        if not (need_c or need_d):
+            return objective.detach(), actor_grads, None, None
+
+        use_optimizer = getattr(controller, "direction", "optimizer") == "optimizer"
+        critic_contribution = None
+        if need_c:
+            p_c = update_direction(self.policy.critic_optimizer, 0, list(critic_grads)) if use_optimizer else critic_grads
+            critic_contribution = abs(float(_dot(p_c, dj_dphi)))
+        if not need_d:
+            return objective.detach(), actor_grads, critic_contribution, None
+
+        if use_optimizer:
+            # The actors ascend J, so their optimizers see -g_i and step by -l p(-g_i) = l_a_i p_i.
+            directions = [
+                [-x for x in update_direction(self.policy.actors_optimizer, i, [-g for g in grads_i])]
+                for i, grads_i in enumerate(actor_grads)
+            ]
+        else:
+            directions = [list(grads_i) for grads_i in actor_grads]
+        first_order = np.array([float(_dot(g, p)) for g, p in zip(actor_grads, directions)])
+        if order == 1 or (order == 2 and self._hessian_is_zero):
+            return objective.detach(), actor_grads, critic_contribution, first_order
+
+        # u_i: each actor's action change per unit of its learning rate (a JVP along its own step direction).
+        slices = self.policy.agent_layout["obs_slices"]
+        action_slices = self.policy.agent_layout["action_slices"]
+        u = []
+        for actor, params, p_i, (start, stop) in zip(self.actors, actor_params, directions, slices):
+            names = [name for name, _ in actor.named_parameters()]
+            obs_i = obs[:, start:stop]
+            _, u_i = jvp(lambda *ps: functional_call(actor, dict(zip(names, ps)), (obs_i,)), tuple(params), tuple(p_i))
+            u.append(u_i.detach())
+        lrs = th.as_tensor(controller.actor_lrs, dtype=obs.dtype, device=obs.device)
+        v = th.cat([lrs[i] * u_i for i, u_i in enumerate(u)], dim=1)
+        if order == 2:
+            # (H v)/B from one more backward through the graph of dJ/da (create_graph above).
+            hv = th.autograd.grad(dj_da, actions, grad_outputs=v)[0]
+            second = np.array([float((u_i * hv[:, a:b]).sum()) for u_i, (a, b) in zip(u, action_slices)])
+            return objective.detach(), actor_grads, critic_contribution, first_order + second
+        shifted = (actions.detach() + v).requires_grad_(True)
+        dq_shifted = th.autograd.grad(self.critic(obs, shifted).mean(), shifted)[0]
+        lookahead = np.array([float((u_i * dq_shifted[:, a:b]).sum()) for u_i, (a, b) in zip(u, action_slices)])
+        return objective.detach(), actor_grads, critic_contribution, lookahead

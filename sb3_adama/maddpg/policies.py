@@ -1,0 +1,216 @@
+"""Policies for MADDPG: one deterministic actor per agent and one joint critic."""
+
+import copy
+from typing import Any
+
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.torch_layers import create_mlp
+from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
+from torch import nn
+
+from sb3_adama.envs.layout import AgentLayout, single_agent_layout
+
+# Activations under which an MLP is piecewise linear in its input: its Hessian is zero almost everywhere.
+PIECEWISE_LINEAR_ACTIVATIONS = (nn.ReLU, nn.LeakyReLU, nn.PReLU, nn.ReLU6, nn.Hardtanh, nn.Identity)
+
+
+def _split_net_arch(net_arch: list[int] | dict[str, list[int]] | None) -> tuple[list[int], list[int]]:
+    """``net_arch`` as in TD3: one list for both, or ``dict(pi=[...], qf=[...])``; default (64, 64) (Table 1)."""
+    if net_arch is None:
+        return [64, 64], [64, 64]
+    if isinstance(net_arch, dict):
+        if set(net_arch) - {"pi", "qf"} or not {"pi", "qf"} <= set(net_arch):
+            raise ValueError(f"net_arch as a dict needs exactly the keys 'pi' and 'qf', got {sorted(net_arch)}.")
+        return list(net_arch["pi"]), list(net_arch["qf"])
+    return list(net_arch), list(net_arch)
+
+
+class Actor(nn.Module):
+    """
+    A deterministic actor pi_i(o_i) in [-1, 1] (tanh-bounded), reading one agent's local observation.
+
+    :param obs_dim: size of the agent's observation
+    :param action_dim: size of the agent's action
+    :param net_arch: hidden layer sizes
+    :param activation_fn: activation between hidden layers
+    """
+
+    def __init__(self, obs_dim: int, action_dim: int, net_arch: list[int], activation_fn: type[nn.Module]) -> None:
+        super().__init__()
+        self.mu = nn.Sequential(*create_mlp(obs_dim, action_dim, net_arch, activation_fn, squash_output=True))
+
+    def forward(self, obs: th.Tensor) -> th.Tensor:
+        return self.mu(obs)
+
+
+class JointCritic(nn.Module):
+    """
+    The single shared critic Q(o, a) of MADDPG (paper, Section 3.1, Figure 1).
+
+    It reads the critic's part of the joint observation (the concatenated observations, or the global state
+    when the env appends one) and the joint action.
+
+    :param critic_obs_slice: ``(start, stop)`` of the critic's input within the joint observation
+    :param action_dim: size of the joint action
+    :param net_arch: hidden layer sizes
+    :param activation_fn: activation between hidden layers
+    """
+
+    def __init__(
+        self,
+        critic_obs_slice: tuple[int, int],
+        action_dim: int,
+        net_arch: list[int],
+        activation_fn: type[nn.Module],
+    ) -> None:
+        super().__init__()
+        self.obs_start, self.obs_stop = (int(i) for i in critic_obs_slice)
+        self.q_net = nn.Sequential(
+            *create_mlp(self.obs_stop - self.obs_start + action_dim, 1, net_arch, activation_fn)
+        )
+
+    def forward(self, obs: th.Tensor, actions: th.Tensor) -> th.Tensor:
+        return self.q_net(th.cat([obs[:, self.obs_start : self.obs_stop], actions], dim=1))
+
+
+class MADDPGPolicy(BasePolicy):
+    """
+    Policy of single-critic MADDPG (Lowe et al. 2017, as used by Jiang & Lu, AAMAS 2023): one deterministic
+    actor per agent, one joint critic over the joint observation and the joint action, and target copies.
+
+    Public surface: ``actors`` / ``actors_target`` (``nn.ModuleList`` in agent order, each on the agent's
+    local observation), ``critic(obs, actions)`` / ``critic_target`` (Q of shape ``(batch, 1)`` for joint
+    observations and joint actions in [-1, 1]), ``forward(obs)`` (the joint action, differentiable),
+    ``critic_optimizer`` and ``actors_optimizer`` (one param group per agent, so each actor has its own
+    learning rate).
+
+    :param observation_space: the joint observation space
+    :param action_space: the joint action space
+    :param lr_schedule: initial learning rate of the optimizers (MADDPG's controller sets the rates before
+        every step)
+    :param agent_layout: the agents' slices of the joint observation and action (see
+        ``sb3_adama.envs.layout.make_agent_layout``); ``None`` means one agent owning everything (DDPG)
+    :param net_arch: hidden layers of actors and critic, a list for both or ``dict(pi=[...], qf=[...])``;
+        default (64, 64)
+    :param activation_fn: activation of actors and critic (default ReLU, the paper's Table 1)
+    :param optimizer_class: optimizer of actors and critic (``th.optim.SGD`` reproduces the paper)
+    :param optimizer_kwargs: extra arguments of the optimizer (not ``lr``)
+    :param normalize_images: kept for SB3 compatibility; observations are flat vectors here
+    """
+
+    actors: nn.ModuleList
+    actors_target: nn.ModuleList
+    critic: nn.Module
+    critic_target: nn.Module
+
+    def __init__(
+        self,
+        observation_space: spaces.Box,
+        action_space: spaces.Box,
+        lr_schedule: Schedule,
+        agent_layout: AgentLayout | None = None,
+        net_arch: list[int] | dict[str, list[int]] | None = None,
+        activation_fn: type[nn.Module] = nn.ReLU,
+        optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
+        optimizer_kwargs: dict[str, Any] | None = None,
+        normalize_images: bool = True,
+    ) -> None:
+        super().__init__(
+            observation_space,
+            action_space,
+            normalize_images=normalize_images,
+            optimizer_class=optimizer_class,
+            optimizer_kwargs=optimizer_kwargs,
+            squash_output=True,
+        )
+        if "lr" in self.optimizer_kwargs:
+            raise ValueError("Do not pass `lr` in optimizer_kwargs: MADDPG's lr_controller sets every rate.")
+        if agent_layout is None:
+            agent_layout = single_agent_layout(observation_space.shape[0], action_space.shape[0])
+        self._check_layout(agent_layout)
+        self.agent_layout = agent_layout
+        self.net_arch = net_arch
+        self.activation_fn = activation_fn
+        self._build(lr_schedule)
+
+    def _check_layout(self, layout: AgentLayout) -> None:
+        n_obs, n_act = self.observation_space.shape[0], self.action_space.shape[0]
+        stops = [stop for _, stop in layout["obs_slices"]] + [layout["critic_obs_slice"][1]]
+        if max(stops) > n_obs or layout["action_slices"][-1][1] != n_act:
+            raise ValueError(
+                f"The agent layout (observation slices {layout['obs_slices']}, action slices "
+                f"{layout['action_slices']}) does not fit the spaces (observation size {n_obs}, action size "
+                f"{n_act}). Build the env with JointActionWrapper so that both agree."
+            )
+
+    @property
+    def n_agents(self) -> int:
+        return len(self.agent_layout["agents"])
+
+    def _build(self, lr_schedule: Schedule) -> None:
+        actor_arch, critic_arch = _split_net_arch(self.net_arch)
+        self.actors = nn.ModuleList(
+            Actor(stop - start, a_stop - a_start, actor_arch, self.activation_fn)
+            for (start, stop), (a_start, a_stop) in zip(self.agent_layout["obs_slices"], self.agent_layout["action_slices"])
+        )
+        self.critic = self.make_critic(critic_arch)
+        self.actors_target = copy.deepcopy(self.actors)
+        self.critic_target = copy.deepcopy(self.critic)
+        self.actors_target.requires_grad_(False)
+        self.critic_target.requires_grad_(False)
+        self.actors_target.train(False)
+        self.critic_target.train(False)
+
+        lr = lr_schedule(1)
+        self.critic_optimizer = self.optimizer_class(self.critic.parameters(), lr=lr, **self.optimizer_kwargs)
+        self.actors_optimizer = self.optimizer_class(
+            [{"params": list(actor.parameters())} for actor in self.actors], lr=lr, **self.optimizer_kwargs
+        )
+
+    def make_critic(self, net_arch: list[int]) -> nn.Module:
+        """Build the critic; algorithms with another critic (DOP's decomposed one) override this."""
+        return JointCritic(self.agent_layout["critic_obs_slice"], self.action_space.shape[0], net_arch, self.activation_fn)
+
+    @property
+    def critic_is_piecewise_linear(self) -> bool:
+        """Whether Q is piecewise linear in the actions (its action Hessian is then zero almost everywhere)."""
+        return issubclass(self.activation_fn, PIECEWISE_LINEAR_ACTIVATIONS)
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()
+        data.update(
+            dict(
+                lr_schedule=self._dummy_schedule,
+                agent_layout=self.agent_layout,
+                net_arch=self.net_arch,
+                activation_fn=self.activation_fn,
+                optimizer_class=self.optimizer_class,
+                optimizer_kwargs=self.optimizer_kwargs,
+            )
+        )
+        return data
+
+    @staticmethod
+    def joint_action(actors: nn.ModuleList, obs: th.Tensor, obs_slices: list[tuple[int, int]]) -> th.Tensor:
+        """Each actor on its own slice of the joint observation, concatenated in agent order."""
+        return th.cat([actor(obs[:, start:stop]) for actor, (start, stop) in zip(actors, obs_slices)], dim=1)
+
+    def forward(self, obs: th.Tensor, deterministic: bool = True) -> th.Tensor:
+        return self.joint_action(self.actors, obs, self.agent_layout["obs_slices"])
+
+    def target_action(self, obs: th.Tensor) -> th.Tensor:
+        return self.joint_action(self.actors_target, obs, self.agent_layout["obs_slices"])
+
+    def _predict(self, observation: PyTorchObs, deterministic: bool = True) -> th.Tensor:
+        # Exploration noise is added by MADDPG while collecting; the policy itself is deterministic.
+        return self(observation.float())  # type: ignore[union-attr]
+
+    def set_training_mode(self, mode: bool) -> None:
+        self.actors.train(mode)
+        self.critic.train(mode)
+        self.training = mode
+
+
+MlpPolicy = MADDPGPolicy

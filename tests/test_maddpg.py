@@ -1,0 +1,241 @@
+import copy
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch as th
+from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.vec_env import DummyVecEnv
+from toy_envs import make_toy_env
+
+from sb3_adama import MADDPG, FixedLR
+
+FAST = dict(learning_starts=100, batch_size=32, exploration_episodes=20, buffer_size=10_000)
+
+
+def flat_params(module: th.nn.Module) -> th.Tensor:
+    return th.cat([p.detach().flatten() for p in module.parameters()])
+
+
+class FixedBatchBuffer(ReplayBuffer):
+    """Returns the same minibatch every time, so a test can redo the update by hand."""
+
+    def sample(self, batch_size, env=None):
+        if not hasattr(self, "fixed"):
+            self.fixed = super().sample(batch_size, env)
+        return self.fixed
+
+
+@pytest.mark.parametrize("obs_sizes, action_sizes", [([4, 4], [2, 2]), ([3, 6, 4], [2, 1, 3])])
+def test_update_rule_matches_hand_computation(obs_sizes, action_sizes):
+    """With SGD, phi moves by exactly -l_c dδ/dφ and θ_i by exactly +l_a_i dJ/dθ_i, all at the old parameters."""
+    env = make_toy_env(n_agents=len(obs_sizes), obs_sizes=obs_sizes, action_sizes=action_sizes)
+    model = MADDPG(
+        "MlpPolicy",
+        env,
+        lr_controller=FixedLR(critic_lr=0.05, actor_lr_norm=0.08),
+        replay_buffer_class=FixedBatchBuffer,
+        policy_kwargs=dict(net_arch=[8], optimizer_class=th.optim.SGD),
+        gamma=0.9,
+        tau=0.5,
+        target_update_interval=1,
+        seed=1,
+        **FAST,
+    )
+    model.learn(200)  # fills the buffer (and trains a few steps)
+    policy = model.policy
+    before = copy.deepcopy(policy)
+    batch = model.replay_buffer.sample(32)
+
+    # By hand, on the copy: y, δ, J and their gradients.
+    with th.no_grad():
+        y = batch.rewards + (1 - batch.dones) * 0.9 * before.critic_target(
+            batch.next_observations, before.target_action(batch.next_observations)
+        )
+    td_loss = ((before.critic(batch.observations, batch.actions) - y) ** 2).mean()
+    critic_grads = th.autograd.grad(td_loss, list(before.critic.parameters()))
+    joint = th.cat(
+        [actor(batch.observations[:, a:b]) for actor, (a, b) in zip(before.actors, env.agent_layout["obs_slices"])], 1
+    )
+    objective = before.critic(batch.observations, joint).mean()
+    actor_grads = [th.autograd.grad(objective, list(actor.parameters()), retain_graph=True) for actor in before.actors]
+
+    model.train(gradient_steps=1, batch_size=32)
+
+    l_c, l_a = 0.05, 0.08 / np.sqrt(len(obs_sizes))
+    for new, old, grad in zip(policy.critic.parameters(), before.critic.parameters(), critic_grads):
+        th.testing.assert_close(new, old - l_c * grad)
+    for actor_new, actor_old, grads in zip(policy.actors, before.actors, actor_grads):
+        for new, old, grad in zip(actor_new.parameters(), actor_old.parameters(), grads):
+            th.testing.assert_close(new, old + l_a * grad)
+    # Polyak step with tau=0.5 every gradient step.
+    for new_t, old_t, new in zip(policy.critic_target.parameters(), before.critic_target.parameters(), policy.critic.parameters()):
+        th.testing.assert_close(new_t, 0.5 * new + 0.5 * old_t)
+
+
+def test_controller_rates_reach_the_optimizers_and_sb3_cannot_overwrite_them():
+    model = MADDPG("MlpPolicy", make_toy_env(n_agents=3), lr_controller=FixedLR(0.003, 0.006), seed=0, **FAST)
+    model._update_learning_rate([model.policy.critic_optimizer, model.policy.actors_optimizer])
+    assert model.policy.critic_optimizer.param_groups[0]["lr"] == pytest.approx(0.003)
+    assert [g["lr"] for g in model.policy.actors_optimizer.param_groups] == pytest.approx([0.006 / np.sqrt(3)] * 3)
+    model.learn(300)
+    assert model.policy.critic_optimizer.param_groups[0]["lr"] == pytest.approx(0.003)
+
+
+def test_public_surface():
+    env = make_toy_env(n_agents=3, obs_sizes=[3, 4, 5], action_sizes=[1, 2, 3])
+    model = MADDPG("MlpPolicy", env, seed=0, **FAST)
+    policy = model.policy
+    assert isinstance(policy.actors, th.nn.ModuleList) and len(policy.actors) == 3
+    assert len(policy.actors_target) == 3
+    obs = th.randn(7, 12)
+    actions = policy(obs)
+    assert actions.shape == (7, 6) and actions.requires_grad
+    assert actions.abs().max() <= 1
+    assert policy.critic(obs, actions).shape == (7, 1)
+    assert policy.critic_target(obs, actions).shape == (7, 1)
+    # Each actor reads only its own slice of the joint observation.
+    assert policy.actors[1](obs[:, 3:7]).shape == (7, 2)
+    th.testing.assert_close(actions[:, 1:3], policy.actors[1](obs[:, 3:7]))
+    assert model.lr_controller is not None
+    # Default network: (64, 64) ReLU (Table 1).
+    linear = [m for m in policy.actors[0].modules() if isinstance(m, th.nn.Linear)]
+    assert [m.out_features for m in linear] == [64, 64, 1]
+
+
+def test_predict_single_and_batched_and_deterministic():
+    env = make_toy_env(action_low=0.0, action_high=1.0)
+    model = MADDPG("MlpPolicy", env, seed=0, **FAST)
+    obs, _ = env.reset(seed=0)
+    action, state = model.predict(obs, deterministic=True)
+    assert action.shape == (4,) and state is None
+    assert np.all(action >= 0.0) and np.all(action <= 1.0)  # unscaled to the env's box
+    batch = np.stack([obs, obs + 0.1, obs - 0.1])
+    actions, _ = model.predict(batch, deterministic=True)
+    assert actions.shape == (3, 4)
+    np.testing.assert_allclose(actions[0], action, rtol=1e-6)
+    again, _ = model.predict(obs, deterministic=True)
+    np.testing.assert_array_equal(again, action)
+
+
+def test_exploration_schedule_and_noise():
+    kwargs = {**FAST, "learning_starts": 0, "exploration_episodes": 10}
+    model = MADDPG("MlpPolicy", make_toy_env(horizon=10), seed=0, exploration_final_eps=0.1, **kwargs)
+    assert model.exploration_rate == 1.0
+    model.learn(50)  # 5 episodes
+    assert model.exploration_rate == pytest.approx(1.0 - 0.9 * 5 / 10)
+    model.learn(100)  # 15 episodes in all: annealed, then constant
+    assert model.exploration_rate == pytest.approx(0.1)
+    # The executed action is (1 - eps) a + eps U[-1, 1]: within eps of the deterministic action.
+    obs = model._last_obs
+    deterministic = model.policy.scale_action(model.predict(obs, deterministic=True)[0])
+    _, buffer_action = model._sample_action(learning_starts=0, n_envs=1)
+    assert np.abs(buffer_action - deterministic).max() <= 0.1 * 2 + 1e-6
+    assert not np.allclose(buffer_action, deterministic)
+
+
+def test_save_load_with_and_without_env(tmp_path):
+    env = make_toy_env(obs_sizes=[3, 5], action_sizes=[2, 1])
+    model = MADDPG("MlpPolicy", env, seed=0, **FAST)
+    model.learn(400)
+    model.save(tmp_path / "model.zip")
+    obs = np.stack([env.observation_space.sample() for _ in range(5)])
+    expected, _ = model.predict(obs, deterministic=True)
+
+    for loaded in (MADDPG.load(tmp_path / "model.zip"), MADDPG.load(tmp_path / "model.zip", env=env)):
+        actions, _ = loaded.predict(obs, deterministic=True)
+        np.testing.assert_array_equal(actions, expected)
+        th.testing.assert_close(flat_params(loaded.policy), flat_params(model.policy))
+        assert loaded.policy.agent_layout == model.policy.agent_layout
+        assert loaded.lr_controller.critic_lr == model.lr_controller.critic_lr
+        np.testing.assert_array_equal(loaded.lr_controller.actor_lrs, model.lr_controller.actor_lrs)
+        assert loaded.exploration_rate == model.exploration_rate
+        saved_state = model.policy.actors_optimizer.state_dict()["state"]
+        loaded_state = loaded.policy.actors_optimizer.state_dict()["state"]
+        assert saved_state.keys() == loaded_state.keys()
+        for key in saved_state:
+            th.testing.assert_close(loaded_state[key]["exp_avg"], saved_state[key]["exp_avg"])
+
+
+@pytest.mark.parametrize("lr_controller", ["fixed", "adama"])
+def test_resume_equals_straight(tmp_path, lr_controller):
+    kwargs = dict(lr_controller=lr_controller, seed=3, **FAST)
+    straight = MADDPG("MlpPolicy", make_toy_env(), **kwargs)
+    straight.learn(2000)
+    straight.learn(2000, reset_num_timesteps=False)
+
+    first = MADDPG("MlpPolicy", make_toy_env(), **kwargs)
+    first.learn(2000)
+    first.save(tmp_path / "model.zip")
+    first.save_replay_buffer(tmp_path / "buffer.pkl")
+    np.random.seed(12345)  # whatever happens to the global generators in between
+    th.manual_seed(54321)
+    resumed = MADDPG.load(tmp_path / "model.zip", env=first.get_env(), force_reset=False)
+    resumed.load_replay_buffer(tmp_path / "buffer.pkl")
+    resumed.learn(2000, reset_num_timesteps=False)
+
+    assert resumed.num_timesteps == straight.num_timesteps == 4000
+    assert resumed._n_updates == straight._n_updates
+    assert th.equal(flat_params(resumed.policy), flat_params(straight.policy))
+    assert resumed.lr_controller.critic_lr == straight.lr_controller.critic_lr
+
+
+def test_seeded_runs_are_identical():
+    runs = []
+    for _ in range(2):
+        model = MADDPG("MlpPolicy", make_toy_env(), seed=7, **FAST)
+        model.learn(600)
+        runs.append(flat_params(model.policy))
+    assert th.equal(runs[0], runs[1])
+
+
+def test_several_envs_update_once_per_finished_episode():
+    horizon = 10
+    venv = DummyVecEnv([lambda: make_toy_env(horizon=horizon)] * 2)
+    model = MADDPG("MlpPolicy", venv, seed=0, **{**FAST, "learning_starts": 0})
+    model.learn(400)
+    episodes = model.num_timesteps // horizon
+    assert model._n_updates == pytest.approx(episodes, abs=2)
+    assert model.replay_buffer.size() * 2 == model.num_timesteps
+
+
+def test_single_agent_gymnasium_env_trains_as_ddpg():
+    model = MADDPG("MlpPolicy", gym.make("Pendulum-v1"), seed=0, **{**FAST, "learning_starts": 200})
+    assert len(model.policy.actors) == 1
+    model.learn(400)
+    assert model._n_updates >= 1
+
+
+def test_callbacks_and_tensorboard_keys(tmp_path):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    class Count(BaseCallback):
+        calls = 0
+
+        def _on_step(self) -> bool:
+            Count.calls += 1
+            return True
+
+    model = MADDPG("MlpPolicy", make_toy_env(), seed=0, tensorboard_log=str(tmp_path), **FAST)
+    model.learn(400, callback=Count(), log_interval=1, progress_bar=True)
+    assert Count.calls == 400
+    run_dir = next(tmp_path.iterdir())
+    events = EventAccumulator(str(run_dir))
+    events.Reload()
+    tags = set(events.Tags()["scalars"])
+    assert {"train/critic_loss", "train/actor_loss", "rollout/ep_rew_mean", "rollout/exploration_rate"} <= tags
+
+
+def test_bad_arguments_raise_clear_errors():
+    env = make_toy_env()
+    with pytest.raises(ValueError, match="learning_rate"):
+        MADDPG("MlpPolicy", env, learning_rate=lambda progress: 1e-3)
+    with pytest.raises(ValueError, match="learning_rate"):
+        MADDPG("MlpPolicy", env, learning_rate=-1.0)
+    with pytest.raises(ValueError, match="target_update_interval"):
+        MADDPG("MlpPolicy", env, target_update_interval=0)
+    with pytest.raises(ValueError, match="lr"):
+        MADDPG("MlpPolicy", env, policy_kwargs=dict(optimizer_kwargs=dict(lr=0.1)))
+    with pytest.raises(ValueError, match="layout"):
+        MADDPG("MlpPolicy", env, policy_kwargs=dict(agent_layout=make_toy_env(n_agents=3).agent_layout))

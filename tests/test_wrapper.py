@@ -1,0 +1,156 @@
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium import spaces
+from gymnasium.utils.env_checker import check_env as gym_check_env
+from pettingzoo.utils.conversions import parallel_to_aec
+from stable_baselines3.common.env_checker import check_env as sb3_check_env
+from toy_envs import ToyTeamEnv, make_toy_env
+
+from sb3_adama import JointActionWrapper
+
+
+@pytest.mark.parametrize(
+    "obs_sizes, action_sizes",
+    [([4, 4], [2, 2]), ([4, 7, 3], [2, 3, 1])],
+    ids=["equal-sizes", "different-sizes"],
+)
+def test_shapes_dtypes_and_layout(obs_sizes, action_sizes):
+    env = make_toy_env(n_agents=len(obs_sizes), obs_sizes=obs_sizes, action_sizes=action_sizes)
+    assert env.observation_space.shape == (sum(obs_sizes),)
+    assert env.action_space.shape == (sum(action_sizes),)
+    assert env.observation_space.dtype == np.float32 and env.action_space.dtype == np.float32
+
+    obs, info = env.reset(seed=3)
+    assert obs.shape == (sum(obs_sizes),) and obs.dtype == np.float32
+    assert isinstance(info, dict)
+    layout = env.agent_layout
+    assert layout["agents"] == env.agents
+    assert [stop - start for start, stop in layout["obs_slices"]] == obs_sizes
+    assert [stop - start for start, stop in layout["action_slices"]] == action_sizes
+    assert layout["critic_obs_slice"] == [0, sum(obs_sizes)]
+
+    # Each agent's slice of the joint observation is that agent's own observation.
+    per_agent, _ = env.parallel_env.reset(seed=3)
+    obs, _ = env.reset(seed=3)
+    for agent, (start, stop) in zip(env.agents, layout["obs_slices"]):
+        np.testing.assert_array_equal(obs[start:stop], per_agent[agent])
+
+    obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
+    assert obs.shape == (sum(obs_sizes),) and obs.dtype == np.float32
+    assert isinstance(reward, float)
+    assert isinstance(terminated, bool) and isinstance(truncated, bool)
+    assert set(info["agent_rewards"]) == set(env.agents)
+    assert reward == pytest.approx(np.mean(list(info["agent_rewards"].values())))
+
+
+def test_actions_are_split_in_agent_order():
+    seen = {}
+
+    class Recorder(ToyTeamEnv):
+        def step(self, actions):
+            seen.update(actions)
+            return super().step(actions)
+
+    env = JointActionWrapper(Recorder(n_agents=2, action_sizes=[2, 3]))
+    env.reset(seed=0)
+    env.step(np.array([0.1, 0.2, 0.3, 0.4, 0.5], dtype=np.float32))
+    np.testing.assert_allclose(seen["agent_0"], [0.1, 0.2])
+    np.testing.assert_allclose(seen["agent_1"], [0.3, 0.4, 0.5])
+
+
+def test_sum_reward_and_episode_end():
+    env = JointActionWrapper(ToyTeamEnv(n_agents=3, horizon=4), reward="sum")
+    env.reset(seed=0)
+    for t in range(4):
+        _, reward, terminated, truncated, info = env.step(env.action_space.sample())
+        assert reward == pytest.approx(sum(info["agent_rewards"].values()))
+        assert not terminated
+        assert truncated == (t == 3)
+
+
+def test_append_state_puts_global_state_after_observations():
+    env = make_toy_env(n_agents=2, obs_sizes=[3, 5], append_state=True)
+    base = env.parallel_env
+    obs, _ = env.reset(seed=1)
+    state_dim = base.state_space.shape[0]
+    assert env.observation_space.shape == (8 + state_dim,)
+    np.testing.assert_allclose(obs[8:], base.state())
+    assert env.agent_layout["critic_obs_slice"] == [8, 8 + state_dim]
+    assert env.agent_layout["obs_slices"] == [[0, 3], [3, 8]]
+
+
+def test_non_unit_action_box_is_kept_for_sb3_to_rescale():
+    # mpe2's continuous actions are Box(0, 1, (5,)).
+    from mpe2 import simple_spread_v3
+
+    env = JointActionWrapper(simple_spread_v3.parallel_env(N=3, continuous_actions=True))
+    assert env.action_space.shape == (15,)
+    np.testing.assert_array_equal(env.action_space.low, 0.0)
+    np.testing.assert_array_equal(env.action_space.high, 1.0)
+    obs, _ = env.reset(seed=0)
+    assert obs.shape == env.observation_space.shape
+
+
+@pytest.mark.parametrize("kwargs", [dict(), dict(obs_sizes=[3, 5], action_sizes=[1, 4]), dict(append_state=True)])
+def test_checkers_pass(kwargs):
+    env = make_toy_env(**kwargs)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # infinite observation bounds are reported as warnings, not errors
+        gym_check_env(env, skip_render_check=True)
+        sb3_check_env(make_toy_env(**kwargs), warn=False)
+
+
+def test_error_for_aec_env():
+    with pytest.raises(ValueError, match="aec_to_parallel"):
+        JointActionWrapper(parallel_to_aec(ToyTeamEnv()))
+
+
+def test_error_for_something_else():
+    with pytest.raises(ValueError, match="ParallelEnv"):
+        JointActionWrapper(gym.make("Pendulum-v1"))
+
+
+@pytest.mark.parametrize("kind", ["discrete", "multidiscrete"])
+def test_error_for_discrete_actions(kind):
+    with pytest.raises(ValueError, match="continuous Box actions"):
+        JointActionWrapper(ToyTeamEnv(action_space_kind=kind))
+
+
+def test_error_for_non_box_observations():
+    with pytest.raises(ValueError, match="Box observations"):
+        JointActionWrapper(ToyTeamEnv(obs_space_kind="dict"))
+
+
+def test_error_when_agent_set_changes():
+    env = JointActionWrapper(ToyTeamEnv(n_agents=3, horizon=10, drop_agent_at=2))
+    env.reset(seed=0)
+    env.step(env.action_space.sample())
+    with pytest.raises(ValueError, match="agent set changed"):
+        env.step(env.action_space.sample())
+
+
+def test_error_for_bad_reward_mode_and_missing_state():
+    with pytest.raises(ValueError, match="reward must be one of"):
+        JointActionWrapper(ToyTeamEnv(), reward="max")
+
+    env = ToyTeamEnv()
+    del env.state_space
+    with pytest.raises(ValueError, match="state_space"):
+        JointActionWrapper(env, append_state=True)
+
+
+def test_error_for_wrong_joint_action_shape():
+    env = make_toy_env()
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="joint action of shape"):
+        env.step(np.zeros(3, dtype=np.float32))
+
+
+def test_render_passes_through():
+    env = JointActionWrapper(ToyTeamEnv(render_mode="rgb_array"))
+    env.reset(seed=0)
+    assert env.render().shape == (8, 8, 3)
+    assert isinstance(env.observation_space, spaces.Box)
