@@ -1,8 +1,9 @@
 """sb3-adama: AdaMa adaptive learning rates for cooperative multi-agent RL on Stable-Baselines3."""
 
+from sb3_adama.common.callbacks import LearningRateLogger
 from sb3_adama.common.lr_controllers import AdaMa, FixedLR, LRController
 from sb3_adama.envs import JointActionWrapper
 from sb3_adama.maddpg import MADDPG
 from sb3_adama.version import __version__
 
-__all__ = ["MADDPG", "AdaMa", "FixedLR", "JointActionWrapper", "LRController", "__version__"]
+__all__ = ["MADDPG", "AdaMa", "FixedLR", "JointActionWrapper", "LRController", "LearningRateLogger", "__version__"]

@@ -28,6 +28,12 @@ def _next_step(state: dict[str, Any]) -> float:
     return _scalar(step + 1) if isinstance(step, th.Tensor) else float(step + 1)
 
 
+def _state_or_zeros(state: dict[str, Any], key: str, param: th.Tensor) -> th.Tensor:
+    """A buffer of the optimizer's state, or the zeros it starts from before the first step."""
+    value = state.get(key)
+    return th.zeros_like(param) if value is None else value
+
+
 def _signed_gradient(grad: th.Tensor, param: th.Tensor, group: dict[str, Any], weight_decay: float) -> th.Tensor:
     """``±grad + weight_decay * param``: the gradient every optimizer here starts from (L2 weight decay)."""
     grad = -grad if group["maximize"] else grad.clone()
@@ -36,7 +42,9 @@ def _signed_gradient(grad: th.Tensor, param: th.Tensor, group: dict[str, Any], w
     return grad
 
 
-def _sgd_direction(optimizer: th.optim.Optimizer, group: dict[str, Any], param: th.Tensor, grad: th.Tensor):
+def _sgd_direction(
+    optimizer: th.optim.Optimizer, group: dict[str, Any], param: th.Tensor, grad: th.Tensor
+) -> th.Tensor:
     momentum = _scalar(group["momentum"])
     dampening = _scalar(group["dampening"])
     grad = _signed_gradient(grad, param, group, _scalar(group["weight_decay"]))
@@ -48,21 +56,23 @@ def _sgd_direction(optimizer: th.optim.Optimizer, group: dict[str, Any], param: 
     return grad.add(buffer, alpha=momentum) if group["nesterov"] else buffer
 
 
-def _adam_direction(optimizer: th.optim.Optimizer, group: dict[str, Any], param: th.Tensor, grad: th.Tensor):
+def _adam_direction(
+    optimizer: th.optim.Optimizer, group: dict[str, Any], param: th.Tensor, grad: th.Tensor
+) -> th.Tensor:
     """Adam, AdamW: ``m_hat / (sqrt(v_hat) + eps)`` with this gradient folded in, plus ``wd * param`` if decoupled."""
     beta1, beta2 = (_scalar(beta) for beta in group["betas"])
     weight_decay = _scalar(group["weight_decay"])
     decoupled = group.get("decoupled_weight_decay", False)
     grad = _signed_gradient(grad, param, group, 0.0 if decoupled else weight_decay)
     state = optimizer.state.get(param, {})
-    exp_avg = state.get("exp_avg", th.zeros_like(param))
-    exp_avg_sq = state.get("exp_avg_sq", th.zeros_like(param))
+    exp_avg = _state_or_zeros(state, "exp_avg", param)
+    exp_avg_sq = _state_or_zeros(state, "exp_avg_sq", param)
     step = _next_step(state)
 
     exp_avg = exp_avg.lerp(grad, 1 - beta1)
     exp_avg_sq = exp_avg_sq.mul(beta2).addcmul_(grad, grad, value=1 - beta2)
     if group["amsgrad"]:
-        exp_avg_sq = th.maximum(state.get("max_exp_avg_sq", th.zeros_like(param)), exp_avg_sq)
+        exp_avg_sq = th.maximum(_state_or_zeros(state, "max_exp_avg_sq", param), exp_avg_sq)
     bias_correction1 = 1 - beta1**step
     bias_correction2 = 1 - beta2**step
     denom = (exp_avg_sq.sqrt() / bias_correction2**0.5).add_(_scalar(group["eps"]))
@@ -73,25 +83,29 @@ def _adam_direction(optimizer: th.optim.Optimizer, group: dict[str, Any], param:
     return direction
 
 
-def _rmsprop_direction(optimizer: th.optim.Optimizer, group: dict[str, Any], param: th.Tensor, grad: th.Tensor):
+def _rmsprop_direction(
+    optimizer: th.optim.Optimizer, group: dict[str, Any], param: th.Tensor, grad: th.Tensor
+) -> th.Tensor:
     alpha = _scalar(group["alpha"])
     momentum = _scalar(group["momentum"])
     grad = _signed_gradient(grad, param, group, _scalar(group["weight_decay"]))
     state = optimizer.state.get(param, {})
-    square_avg = state.get("square_avg", th.zeros_like(param)).mul(alpha).addcmul_(grad, grad, value=1 - alpha)
+    square_avg = _state_or_zeros(state, "square_avg", param).mul(alpha).addcmul_(grad, grad, value=1 - alpha)
     if group["centered"]:
-        grad_avg = state.get("grad_avg", th.zeros_like(param)).lerp(grad, 1 - alpha)
+        grad_avg = _state_or_zeros(state, "grad_avg", param).lerp(grad, 1 - alpha)
         avg = square_avg.addcmul(grad_avg, grad_avg, value=-1).sqrt_()
     else:
         avg = square_avg.sqrt()
     avg = avg.add_(_scalar(group["eps"]))
     if momentum > 0:
-        buffer = state.get("momentum_buffer", th.zeros_like(param))
+        buffer = _state_or_zeros(state, "momentum_buffer", param)
         return buffer.mul(momentum).addcdiv_(grad, avg)
     return grad.div(avg)
 
 
-def _adagrad_direction(optimizer: th.optim.Optimizer, group: dict[str, Any], param: th.Tensor, grad: th.Tensor):
+def _adagrad_direction(
+    optimizer: th.optim.Optimizer, group: dict[str, Any], param: th.Tensor, grad: th.Tensor
+) -> th.Tensor:
     grad = _signed_gradient(grad, param, group, _scalar(group["weight_decay"]))
     state = optimizer.state.get(param, {})
     if "sum" in state:

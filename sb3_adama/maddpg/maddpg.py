@@ -468,7 +468,7 @@ class MADDPG(OffPolicyAlgorithm):
         actions = actions_pi.detach().requires_grad_(True)
         objective = self.critic(obs, actions).mean()
         grads = th.autograd.grad(objective, [actions, *critic_params] if need_c else [actions], create_graph=hessian_term)
-        dj_da, dj_dphi = grads[0], grads[1:]
+        dj_da, dj_dphi = grads[0], [g.detach() for g in grads[1:]]
         flat_actor_grads = th.autograd.grad(actions_pi, [p for params in actor_params for p in params], dj_da.detach())
         actor_grads, start = [], 0
         for params in actor_params:

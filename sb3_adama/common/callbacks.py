@@ -1,0 +1,95 @@
+"""Callbacks that make AdaMa's learning rates visible while training runs."""
+
+import numpy as np
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.logger import TensorBoardOutputFormat
+
+
+class LearningRateLogger(BaseCallback):
+    """
+    Log the learning rates (and AdaMa's contributions) every ``log_freq`` gradient steps.
+
+    For MADDPG / DOP it records ``lr/critic`` (l_c), ``lr/actor_norm`` (||l_a||), ``lr/actor/<agent>`` (l_a_i),
+    the normalised direction ``lr/actor_direction/<agent>`` (l_a_i / ||l_a||, the paper's Figures 4 and 5),
+    ``adama/critic_contribution`` and ``adama/actor_contribution/<agent>`` (Figure 8b) when the controller
+    uses them, and ``adama/m`` once AdaMa has chosen it. For other SB3 algorithms (TD3, SAC, ...) it records
+    their optimizers' rates as ``lr/<network>``.
+
+    Values are those after the latest gradient step. With a tensorboard log they are written at every
+    ``log_freq`` gradient steps (x-axis: env steps); the other outputs (stdout, csv) get the latest values at
+    SB3's usual dumps.
+
+    :param log_freq: log every this many gradient steps
+    :param verbose: verbosity level
+    """
+
+    def __init__(self, log_freq: int = 1, verbose: int = 0) -> None:
+        super().__init__(verbose)
+        if log_freq < 1:
+            raise ValueError(f"log_freq must be >= 1, got {log_freq}.")
+        self.log_freq = log_freq
+        self._last_logged_update = 0
+
+    def _on_training_start(self) -> None:
+        self._last_logged_update = self.model._n_updates
+        self._tensorboard = next(
+            (fmt for fmt in self.logger.output_formats if isinstance(fmt, TensorBoardOutputFormat)), None
+        )
+
+    def _on_step(self) -> bool:
+        self._maybe_log()
+        return True
+
+    def _on_rollout_start(self) -> None:
+        # Gradient steps run between rollouts: log them before the next rollout's first env step.
+        self._maybe_log()
+
+    def _on_training_end(self) -> None:
+        self._maybe_log()
+
+    def _maybe_log(self) -> None:
+        n_updates = self.model._n_updates
+        if n_updates // self.log_freq <= self._last_logged_update // self.log_freq:
+            return
+        self._last_logged_update = n_updates
+        for key, value in self.values().items():
+            if not np.isfinite(value):
+                continue
+            self.logger.record(key, value, exclude="tensorboard")
+            if self._tensorboard is not None:
+                self._tensorboard.writer.add_scalar(key, value, self.num_timesteps)
+        if self._tensorboard is not None:
+            self._tensorboard.writer.flush()
+
+    def values(self) -> dict[str, float]:
+        """The scalars to log now, by key."""
+        controller = getattr(self.model, "lr_controller", None)
+        if controller is None:
+            return self._sb3_rates()
+        agents = self.model.policy.agent_layout["agents"]
+        actor_lrs = np.asarray(controller.actor_lrs, dtype=float)
+        norm = float(np.linalg.norm(actor_lrs))
+        out = {"lr/critic": float(controller.critic_lr), "lr/actor_norm": norm}
+        for agent, lr in zip(agents, actor_lrs):
+            out[f"lr/actor/{agent}"] = float(lr)
+            out[f"lr/actor_direction/{agent}"] = float(lr / norm) if norm > 0 else 0.0
+        if controller.critic_contribution is not None:
+            out["adama/critic_contribution"] = float(controller.critic_contribution)
+        if controller.actor_contributions is not None:
+            for agent, d in zip(agents, np.asarray(controller.actor_contributions, dtype=float)):
+                out[f"adama/actor_contribution/{agent}"] = float(d)
+        m = getattr(controller, "m", None)
+        if isinstance(m, (int, float)):
+            out["adama/m"] = float(m)
+        return out
+
+    def _sb3_rates(self) -> dict[str, float]:
+        out = {}
+        for name in ("actor", "critic", "policy"):
+            optimizer = getattr(getattr(self.model, name, None), "optimizer", None)
+            if optimizer is not None:
+                out[f"lr/{name}"] = float(optimizer.param_groups[0]["lr"])
+        optimizer = getattr(self.model, "ent_coef_optimizer", None)
+        if optimizer is not None:
+            out["lr/ent_coef"] = float(optimizer.param_groups[0]["lr"])
+        return out

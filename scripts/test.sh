@@ -1,0 +1,6 @@
+#!/usr/bin/env bash
+# Set up .venv (first run only) and run the test suite. Extra arguments go to pytest.
+set -euo pipefail
+cd "$(dirname "${BASH_SOURCE[0]}")/.."
+bash scripts/setup_env.sh tests
+exec .venv/bin/python -m pytest tests -q -n 2 "$@"
