@@ -130,13 +130,13 @@ def test_first_order_is_the_derivative_of_the_q_gain_at_zero(optimizer):
 @pytest.mark.parametrize("optimizer", [th.optim.Adam, th.optim.AdamW, th.optim.RMSprop])
 def test_optimizer_aware_prediction_matches_one_real_optimizer_step(optimizer):
     model, obs, critic_grads = make_model(order=1, optimizer=optimizer, warm_steps=3)
-    _, actor_grads, c, d = model._actor_gradients_and_contributions(obs, critic_grads)
+    _, descent_grads, c, d = model._actor_gradients_and_contributions(obs, critic_grads)
     rates = np.array([2e-6, 1e-6, 3e-6])
     j_before = objective(model, obs)
-    for group, l_i, g in zip(model.policy.actors_optimizer.param_groups, rates, actor_grads):
+    for group, l_i, g in zip(model.policy.actors_optimizer.param_groups, rates, descent_grads):
         group["lr"] = l_i
         for p, gi in zip(group["params"], g):
-            p.grad = -gi
+            p.grad = gi
     model.policy.actors_optimizer.step()
     measured = objective(model, obs) - j_before
     assert measured == pytest.approx(float(rates @ d), rel=1e-3)

@@ -3,7 +3,7 @@
 import io
 import pathlib
 import warnings
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from typing import Any, ClassVar, TypeVar
 
 import numpy as np
@@ -17,11 +17,10 @@ from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, RolloutReturn, TrainFreq, TrainFrequencyUnit
 from stable_baselines3.common.utils import polyak_update
 from stable_baselines3.common.vec_env import VecEnv
-from torch.func import functional_call, jvp
 from torch.nn import functional as F
 
 from sb3_adama.common.lr_controllers import LRController, make_lr_controller
-from sb3_adama.common.optim_directions import update_direction
+from sb3_adama.common.optim_directions import update_direction, update_directions
 from sb3_adama.envs.layout import single_agent_layout
 from sb3_adama.maddpg.policies import MADDPGPolicy, MlpPolicy
 
@@ -31,9 +30,10 @@ SelfMADDPG = TypeVar("SelfMADDPG", bound="MADDPG")
 _SAVE_FORMAT_VERSION = 1
 
 
-def _dot(xs: Iterable[th.Tensor], ys: Iterable[th.Tensor]) -> th.Tensor:
-    """Inner product of two parameter lists, as one scalar tensor."""
-    return sum((x * y).sum() for x, y in zip(xs, ys))  # type: ignore[return-value]
+def _group_dots(xs: Sequence[Sequence[th.Tensor]], ys: Sequence[Sequence[th.Tensor]]) -> np.ndarray:
+    """<x_k, y_k> for each pair of parameter lists, with one synchronisation for all of them."""
+    dots = [th.dot(th.cat([x.reshape(-1) for x in xs_k]), th.cat([y.reshape(-1) for y in ys_k])) for xs_k, ys_k in zip(xs, ys)]
+    return th.stack(dots).cpu().numpy().astype(np.float64)
 
 
 class MADDPG(OffPolicyAlgorithm):
@@ -404,10 +404,10 @@ class MADDPG(OffPolicyAlgorithm):
             critic_loss = F.mse_loss(self.critic(data.observations, data.actions), target_q)
             critic_grads = th.autograd.grad(critic_loss, critic_params)
 
-            # Actors' objective J = mean Q(o, pi_1(o_1), ..., pi_N(o_N)), its gradients g_i = dJ/dtheta_i and the
-            # contributions the controller asks for, all at the same pre-update parameters.
-            objective, actor_grads, critic_contribution, actor_contributions = self._actor_gradients_and_contributions(
-                data.observations, critic_grads
+            # Actors' objective J = mean Q(o, pi_1(o_1), ..., pi_N(o_N)), its gradients g_i = dJ/dtheta_i (as -g_i, what
+            # the optimizers descend) and the contributions the controller asks for, all at the pre-update parameters.
+            objective, descent_grads, critic_contribution, actor_contributions = (
+                self._actor_gradients_and_contributions(data.observations, critic_grads)
             )
 
             # Learning-rate step: eq. (2) for l_c and ||l_a||, then eq. (1) or (3) for the direction of l_a.
@@ -418,9 +418,9 @@ class MADDPG(OffPolicyAlgorithm):
             # through the optimizers (plain SGD is exactly these formulas).
             for param, grad in zip(critic_params, critic_grads):
                 param.grad = grad
-            for params, grads in zip(actor_params, actor_grads):
+            for params, grads in zip(actor_params, descent_grads):
                 for param, grad in zip(params, grads):
-                    param.grad = -grad
+                    param.grad = grad
             self.policy.critic_optimizer.step()
             self.policy.actors_optimizer.step()
 
@@ -437,83 +437,77 @@ class MADDPG(OffPolicyAlgorithm):
         self.logger.record("train/actor_loss", -float(np.mean(actor_objectives)))
 
     def _actor_gradients_and_contributions(
-        self, obs: th.Tensor, critic_grads: tuple[th.Tensor, ...]
-    ) -> tuple[th.Tensor, list[tuple[th.Tensor, ...]], float | None, np.ndarray | None]:
+        self, obs: th.Tensor, critic_grads: Sequence[th.Tensor]
+    ) -> tuple[th.Tensor, list[list[th.Tensor]], float | None, np.ndarray | None]:
         """
-        J, the actors' gradients g_i, and the contributions the controller needs (``None`` for the others).
+        J, the actors' descent gradients -g_i, and the contributions the controller needs (``None`` for the others).
 
         One backward pass of J, split at the joint action: dJ/da (and dJ/dphi, for the critic contribution)
-        through the critic, then g_i through the actors. With ``direction="optimizer"`` the step per unit of
+        through the critic, then -g_i through the actors. With ``direction="optimizer"`` the step per unit of
         learning rate is the optimizer's update direction p (for plain SGD, p is the gradient itself):
 
         - critic contribution c = |<p_c, dJ/dphi>| with p_c the critic's direction for d(delta)/d(phi) (eq. 2);
-        - actor contributions, by the controller's ``order``, with u_i = (da_i/dtheta_i) p_i per sample and
-          v = sum_j l_a_j u_j: ``1``: d_i = <g_i, p_i> (eq. 1); ``2``: d_i = <g_i, p_i> + mean u_i^T (H v)_i with
-          H the critic's Hessian in the actions (eq. 3, one Hessian-vector product); ``"lookahead"``:
+        - actor contributions, by the controller's ``order``, with p_i actor i's ascent direction,
+          u_i = (da_i/dtheta_i) p_i per sample and v = sum_j l_a_j u_j: ``1``: d_i = <g_i, p_i> (eq. 1); ``2``:
+          d_i = <g_i, p_i> + mean u_i^T (H v)_i with H the critic's Hessian in the actions (eq. 3, one
+          Hessian-vector product, skipped for a piecewise-linear critic whose H is zero); ``"lookahead"``:
           d_i = mean <dQ/da_i at (o, pi(o) + v), u_i>.
 
         :param obs: the minibatch of joint observations
         :param critic_grads: d(delta)/d(phi), the TD loss gradient
-        :return: J, the g_i (one tuple of tensors per agent), c, d
+        :return: J, the -g_i (one list of tensors per agent, what the actors' optimizer descends), c, d
         """
         controller = self.lr_controller
-        need_c = controller.needs_critic_contribution
-        need_d = controller.needs_actor_contributions
-        order = getattr(controller, "order", 1)
+        need_c, need_d = controller.needs_critic_contribution, controller.needs_actor_contributions
+        order = controller.order
         hessian_term = need_d and order == 2 and not self._hessian_is_zero
         critic_params = list(self.critic.parameters())
         actor_params = [list(actor.parameters()) for actor in self.actors]
 
-        actions_pi = self.policy(obs)
+        needs_u = need_d and (order == "lookahead" or hessian_term)
+        if needs_u:
+            actions_pi, actor_caches = self.policy.forward_with_inputs(obs)
+        else:
+            actions_pi = self.policy(obs)
         actions = actions_pi.detach().requires_grad_(True)
         objective = self.critic(obs, actions).mean()
         grads = th.autograd.grad(objective, [actions, *critic_params] if need_c else [actions], create_graph=hessian_term)
         dj_da, dj_dphi = grads[0], [g.detach() for g in grads[1:]]
-        flat_actor_grads = th.autograd.grad(actions_pi, [p for params in actor_params for p in params], dj_da.detach())
-        actor_grads, start = [], 0
+        flat = th.autograd.grad(actions_pi, [p for params in actor_params for p in params], -dj_da.detach())
+        descent_grads, start = [], 0
         for params in actor_params:
-            actor_grads.append(flat_actor_grads[start : start + len(params)])
+            descent_grads.append(list(flat[start : start + len(params)]))
             start += len(params)
-        if not (need_c or need_d):
-            return objective.detach(), actor_grads, None, None
 
-        use_optimizer = getattr(controller, "direction", "optimizer") == "optimizer"
-        critic_contribution = None
+        critic_contribution = actor_contributions = None
+        use_optimizer = controller.direction == "optimizer"
         if need_c:
             p_c = update_direction(self.policy.critic_optimizer, 0, list(critic_grads)) if use_optimizer else critic_grads
-            critic_contribution = abs(float(_dot(p_c, dj_dphi)))
+            critic_contribution = abs(float(_group_dots([p_c], [dj_dphi])[0]))
         if not need_d:
-            return objective.detach(), actor_grads, critic_contribution, None
+            return objective.detach(), descent_grads, critic_contribution, None
 
-        if use_optimizer:
-            # The actors ascend J, so their optimizers see -g_i and step by -l p(-g_i) = l_a_i p_i.
-            directions = [
-                [-x for x in update_direction(self.policy.actors_optimizer, i, [-g for g in grads_i])]
-                for i, grads_i in enumerate(actor_grads)
-            ]
-        else:
-            directions = [list(grads_i) for grads_i in actor_grads]
-        first_order = np.array([float(_dot(g, p)) for g, p in zip(actor_grads, directions)])
+        # The actors descend -J: their optimizers step by -l_a_i q_i with q_i their direction for -g_i, so the
+        # ascent direction is p_i = -q_i, and <g_i, p_i> = <-g_i, q_i>.
+        q = update_directions(self.policy.actors_optimizer, descent_grads) if use_optimizer else descent_grads
+        first_order = _group_dots(descent_grads, q)
         if order == 1 or (order == 2 and self._hessian_is_zero):
-            return objective.detach(), actor_grads, critic_contribution, first_order
+            return objective.detach(), descent_grads, critic_contribution, first_order
 
-        # u_i: each actor's action change per unit of its learning rate (a JVP along its own step direction).
-        slices = self.policy.agent_layout["obs_slices"]
-        action_slices = self.policy.agent_layout["action_slices"]
-        u = []
-        for actor, params, p_i, (start, stop) in zip(self.actors, actor_params, directions, slices):
-            names = [name for name, _ in actor.named_parameters()]
-            obs_i = obs[:, start:stop]
-            _, u_i = jvp(lambda *ps: functional_call(actor, dict(zip(names, ps)), (obs_i,)), tuple(params), tuple(p_i))
-            u.append(u_i.detach())
+        # u_i = (da_i/dtheta_i) p_i = -(da_i/dtheta_i) q_i: a JVP of each actor along its own step, pushed through
+        # the layer inputs of the forward pass above.
+        u = [-actor.jvp(inputs, action, q_i) for actor, (action, inputs), q_i in zip(self.actors, actor_caches, q)]
         lrs = th.as_tensor(controller.actor_lrs, dtype=obs.dtype, device=obs.device)
         v = th.cat([lrs[i] * u_i for i, u_i in enumerate(u)], dim=1)
         if order == 2:
-            # (H v)/B from one more backward through the graph of dJ/da (create_graph above).
-            hv = th.autograd.grad(dj_da, actions, grad_outputs=v)[0]
-            second = np.array([float((u_i * hv[:, a:b]).sum()) for u_i, (a, b) in zip(u, action_slices)])
-            return objective.detach(), actor_grads, critic_contribution, first_order + second
+            # (H v) / B from one more backward through the graph of dJ/da (create_graph above).
+            along = th.autograd.grad(dj_da, actions, grad_outputs=v)[0]
+            return objective.detach(), descent_grads, critic_contribution, first_order + self._per_agent_dots(u, along)
         shifted = (actions.detach() + v).requires_grad_(True)
-        dq_shifted = th.autograd.grad(self.critic(obs, shifted).mean(), shifted)[0]
-        lookahead = np.array([float((u_i * dq_shifted[:, a:b]).sum()) for u_i, (a, b) in zip(u, action_slices)])
-        return objective.detach(), actor_grads, critic_contribution, lookahead
+        along = th.autograd.grad(self.critic(obs, shifted).mean(), shifted)[0]
+        return objective.detach(), descent_grads, critic_contribution, self._per_agent_dots(u, along)
+
+    def _per_agent_dots(self, u: list[th.Tensor], joint: th.Tensor) -> np.ndarray:
+        """sum over the batch of <u_i, joint[:, slice of agent i]> (joint already carries the 1/B of the mean)."""
+        slices = self.policy.agent_layout["action_slices"]
+        return th.stack([(u_i * joint[:, a:b]).sum() for u_i, (a, b) in zip(u, slices)]).cpu().numpy().astype(np.float64)

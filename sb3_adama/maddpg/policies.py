@@ -44,6 +44,54 @@ class Actor(nn.Module):
     def forward(self, obs: th.Tensor) -> th.Tensor:
         return self.mu(obs)
 
+    def forward_with_inputs(self, obs: th.Tensor) -> tuple[th.Tensor, list[th.Tensor]]:
+        """The action and each layer's input, kept for :meth:`jvp`."""
+        inputs = []
+        x = obs
+        for module in self.mu:
+            inputs.append(x)
+            x = module(x)
+        return x, inputs
+
+    def jvp(self, inputs: list[th.Tensor], output: th.Tensor, tangents: list[th.Tensor]) -> th.Tensor:
+        """
+        (d pi / d theta) t per sample: the action's change along the parameter tangent ``tangents`` (one tensor per
+        parameter, in ``parameters()`` order), pushed forward through the layers of a forward pass already done
+        (``forward_with_inputs``), so no layer is recomputed.
+        """
+        tangent_of = {id(param): tangent for param, tangent in zip(self.parameters(), tangents)}
+        outputs = [*inputs[1:], output]
+        dx: th.Tensor | None = None  # the observation has no tangent
+        with th.no_grad():
+            for module, x, y in zip(self.mu, inputs, outputs):
+                x, y = x.detach(), y.detach()
+                if isinstance(module, nn.Linear):
+                    dy = x @ tangent_of[id(module.weight)].T
+                    if module.bias is not None:
+                        dy = dy + tangent_of[id(module.bias)]
+                    if dx is not None:
+                        dy = dy + dx @ module.weight.T
+                elif dx is None:
+                    dy = None
+                elif isinstance(module, nn.ReLU):
+                    dy = dx * y.sign()  # y >= 0: its sign is ReLU's derivative (0 at 0, as autograd has it)
+                elif isinstance(module, nn.Tanh):
+                    dy = dx * (1 - y * y)
+                elif isinstance(module, nn.Identity):
+                    dy = dx
+                else:
+                    # Any other layer: torch's forward-mode AD, this layer only.
+                    names = [name for name, _ in module.named_parameters()]
+                    params = tuple(param.detach() for _, param in module.named_parameters())
+                    param_tangents = tuple(tangent_of[id(param)] for _, param in module.named_parameters())
+                    _, dy = th.func.jvp(
+                        lambda inp, *ps: th.func.functional_call(module, dict(zip(names, ps)), (inp,)),
+                        (x, *params),
+                        (dx, *param_tangents),
+                    )
+                dx = dy
+        return th.zeros_like(output) if dx is None else dx
+
 
 class JointCritic(nn.Module):
     """
@@ -199,6 +247,11 @@ class MADDPGPolicy(BasePolicy):
 
     def forward(self, obs: th.Tensor, deterministic: bool = True) -> th.Tensor:
         return self.joint_action(self.actors, obs, self.agent_layout["obs_slices"])
+
+    def forward_with_inputs(self, obs: th.Tensor) -> tuple[th.Tensor, list[tuple[th.Tensor, list[th.Tensor]]]]:
+        """The joint action, and for each actor its action and layer inputs (for ``Actor.jvp``)."""
+        caches = [actor.forward_with_inputs(obs[:, start:stop]) for actor, (start, stop) in zip(self.actors, self.agent_layout["obs_slices"])]
+        return th.cat([action for action, _ in caches], dim=1), caches
 
     def target_action(self, obs: th.Tensor) -> th.Tensor:
         return self.joint_action(self.actors_target, obs, self.agent_layout["obs_slices"])
