@@ -37,14 +37,11 @@ def make_env(env_id: str, n_envs: int, seed: int | None, env_kwargs: dict[str, A
     """
     import sb3_adama  # noqa: F401  (registers the package's env ids)
     from sb3_adama.envs import JointActionWrapper
+    from sb3_adama.envs.mpe import SCENARIOS, make_vec_env, scenario_name
 
-    spec = gym.envs.registry.get(env_id)
-    if spec is not None:
-        batched = getattr(sb3_adama, "make_batched_vec_env", None)
-        if batched is not None and env_id.startswith("sb3_adama/"):
-            vec_env = batched(env_id, n_envs, seed=seed, **env_kwargs)
-            if vec_env is not None:
-                return vec_env
+    if env_id in {entry[2] for entry in SCENARIOS.values()}:
+        return make_vec_env(scenario_name(env_id), n_envs, seed=seed, **env_kwargs)
+    if gym.envs.registry.get(env_id) is not None:
 
         def factory() -> gym.Env:
             return gym.make(env_id, **env_kwargs)

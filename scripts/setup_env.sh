@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Create (once) the virtual environment .venv and install sb3-adama into it.
-# Usage: source scripts/setup_env.sh [extras]   (extras default to "tests"; e.g. "tests,mujoco,zoo")
+# Usage: bash scripts/setup_env.sh [extras]   (extras default to "tests"; e.g. "tests,mujoco,zoo")
 # torch is pinned to 2.13.0: on the project's machines that is a CPU build on local disk, where any other
 # torch request would download a CUDA build of several GB.
 set -euo pipefail
