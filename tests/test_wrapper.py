@@ -154,3 +154,43 @@ def test_render_passes_through():
     env.reset(seed=0)
     assert env.render().shape == (8, 8, 3)
     assert isinstance(env.observation_space, spaces.Box)
+
+
+class _SingleAgentView(gym.Env):
+    """Stands for the single-agent env a MaMuJoCo-like env factorises: only its observation space matters."""
+
+    def __init__(self, size: int) -> None:
+        self.observation_space = spaces.Box(-5.0, 5.0, (size,), np.float64)
+        self.action_space = spaces.Box(-1.0, 1.0, (1,), np.float32)
+
+
+def test_state_box_falls_back_to_the_single_agent_env_then_to_the_argument():
+    # MaMuJoCo's parallel env has state() but no state_space; its single_agent_env's observation is the state.
+    base = ToyTeamEnv(n_agents=2, obs_sizes=[3, 5])
+    state_dim = base.state_space.shape[0]
+    del base.state_space
+    base.single_agent_env = _SingleAgentView(state_dim)
+    env = JointActionWrapper(base, append_state=True)
+    assert env.observation_space.shape == (8 + state_dim,)
+    np.testing.assert_array_equal(env.observation_space.low[8:], -5.0)
+    assert env.observation_space.dtype == np.float32
+    obs, _ = env.reset(seed=2)
+    assert obs.dtype == np.float32
+    np.testing.assert_allclose(obs[8:], base.state(), rtol=1e-6)
+    assert env.agent_layout["critic_obs_slice"] == [8, 8 + state_dim]
+
+    # An explicit box wins over everything the env declares.
+    explicit = spaces.Box(-1.0, 1.0, (state_dim,), np.float32)
+    env = JointActionWrapper(base, append_state=True, state_space=explicit)
+    np.testing.assert_array_equal(env.observation_space.low[8:], -1.0)
+
+
+def test_state_box_of_the_wrong_size_and_state_space_without_append_state_are_errors():
+    base = ToyTeamEnv(n_agents=2)
+    del base.state_space
+    base.single_agent_env = _SingleAgentView(3)  # the state really has 6 entries
+    env = JointActionWrapper(base, append_state=True)
+    with pytest.raises(ValueError, match="state\\(\\) has 6 entries, but its state box has 3"):
+        env.reset(seed=0)
+    with pytest.raises(ValueError, match="with append_state=True"):
+        JointActionWrapper(ToyTeamEnv(), state_space=spaces.Box(-1.0, 1.0, (6,)))

@@ -31,6 +31,26 @@ def _flat_box(space: spaces.Space, what: str, agent: str) -> spaces.Box:
     )
 
 
+def _state_space(env: ParallelEnv, state_space: spaces.Space | None) -> spaces.Space:
+    """The box of ``env.state()``: given, declared by the env, or its single-agent env's observation space."""
+    if state_space is not None:
+        return state_space
+    declared = getattr(env, "state_space", None)
+    if declared is not None:
+        return declared
+    # MaMuJoCo factorises one Gymnasium MuJoCo env and its state() is that env's (unwrapped) observation; the
+    # unwrapped space is the one that matches state() even when observation wrappers sit on the single env.
+    single_agent_env = getattr(env, "single_agent_env", None)
+    if isinstance(single_agent_env, gym.Env):
+        return single_agent_env.unwrapped.observation_space
+    raise ValueError(
+        f"append_state=True needs the box of the env's global state, but {type(env).__name__} has no "
+        "`state_space` (nor a `single_agent_env` whose observation space it is). Pass it as "
+        "JointActionWrapper(env, append_state=True, state_space=spaces.Box(low, high, shape)), or use "
+        "append_state=False (the critic then sees the joint observation)."
+    )
+
+
 class JointActionWrapper(gym.Env):
     """
     A PettingZoo ``ParallelEnv`` of cooperating agents seen as one Gymnasium env with a joint action.
@@ -49,11 +69,23 @@ class JointActionWrapper(gym.Env):
     :param env: the PettingZoo parallel env (an AEC env must be converted first with
         ``pettingzoo.utils.conversions.aec_to_parallel``)
     :param append_state: append the env's global ``state()`` to the joint observation; the critic then
-        sees the state while each actor keeps its local observation (the MaMuJoCo setting)
+        sees the state while each actor keeps its local observation (the MaMuJoCo setting). The state's box is,
+        in this order: ``state_space`` below, the env's ``state_space`` (PettingZoo's convention), or the
+        observation space of the single-agent env the multi-agent env factorises, when it exposes one as
+        ``single_agent_env`` (MaMuJoCo, whose ``state()`` is that env's observation). The box is not inferred
+        from a ``state()`` call, which would need a reset at construction and could not know the bounds; the
+        state's size is checked against the box at every observation instead.
     :param reward: how the agents' rewards become the team reward: ``"mean"`` (default) or ``"sum"``
+    :param state_space: the box of ``state()``, for envs with ``append_state=True`` that declare none
     """
 
-    def __init__(self, env: ParallelEnv, append_state: bool = False, reward: str = "mean") -> None:
+    def __init__(
+        self,
+        env: ParallelEnv,
+        append_state: bool = False,
+        reward: str = "mean",
+        state_space: spaces.Box | None = None,
+    ) -> None:
         if isinstance(env, AECEnv):
             raise ValueError(
                 "JointActionWrapper needs a PettingZoo ParallelEnv, got an AEC env. Convert it with "
@@ -78,16 +110,18 @@ class JointActionWrapper(gym.Env):
         action_boxes = [_flat_box(env.action_space(agent), "action", agent) for agent in self.agents]
         self._agent_action_spaces = [env.action_space(agent) for agent in self.agents]
         state_dim = None
+        if state_space is not None and not append_state:
+            raise ValueError("state_space is the box of the appended state: pass it with append_state=True.")
         if append_state:
-            state_space = getattr(env, "state_space", None)
-            if state_space is None:
+            if not callable(getattr(env, "state", None)):
                 raise ValueError(
-                    f"append_state=True needs the env's global state, but {type(env).__name__} has no "
-                    "`state_space`. Use append_state=False (the critic then sees the joint observation)."
+                    f"append_state=True needs the env's global state, but {type(env).__name__} has no `state()`. "
+                    "Use append_state=False (the critic then sees the joint observation)."
                 )
-            state_box = _flat_box(state_space, "state", "<global state>")
+            state_box = _flat_box(_state_space(env, state_space), "state", "<global state>")
             obs_boxes.append(state_box)
             state_dim = state_box.shape[0]
+        self._state_dim = state_dim
 
         self.observation_space = spaces.Box(
             low=np.concatenate([box.low for box in obs_boxes]),
@@ -118,7 +152,13 @@ class JointActionWrapper(gym.Env):
             )
         parts = [np.asarray(observations[agent], dtype=np.float32).reshape(-1) for agent in self.agents]
         if self.append_state:
-            parts.append(np.asarray(self.parallel_env.state(), dtype=np.float32).reshape(-1))
+            state = np.asarray(self.parallel_env.state(), dtype=np.float32).reshape(-1)
+            if state.shape[0] != self._state_dim:
+                raise ValueError(
+                    f"The env's state() has {state.shape[0]} entries, but its state box has {self._state_dim}. "
+                    "Pass the right box as JointActionWrapper(..., state_space=spaces.Box(...))."
+                )
+            parts.append(state)
         return np.concatenate(parts)
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict]:
