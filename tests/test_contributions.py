@@ -172,6 +172,7 @@ def test_critic_contribution_with_sgd_is_the_paper_formula():
 def test_sgd_optimizer_direction_is_exactly_the_gradient_formula(order):
     model, obs, critic_grads = make_model(order=order, direction="optimizer")
     model.lr_controller.actor_lrs = np.array([0.3, 0.2, 0.1])
+    model._plain_sgd = False  # go through the optimizer's direction, which MADDPG skips for plain SGD
     _, _, c_opt, d_opt = model._actor_gradients_and_contributions(obs, critic_grads)
     model.lr_controller.direction = "gradient"
     _, _, c_grad, d_grad = model._actor_gradients_and_contributions(obs, critic_grads)

@@ -188,6 +188,11 @@ class MADDPG(OffPolicyAlgorithm):
         self.critic = self.policy.critic
         self.lr_controller.setup(self.policy.n_agents)
         self._hessian_is_zero = self.policy.critic_is_piecewise_linear
+        self._plain_sgd = all(
+            type(optimizer) is th.optim.SGD
+            and all(g["momentum"] == 0 and g["weight_decay"] == 0 and not g["maximize"] for g in optimizer.param_groups)
+            for optimizer in (self.policy.critic_optimizer, self.policy.actors_optimizer)
+        )
         if getattr(self.lr_controller, "order", None) == 2 and self._hessian_is_zero:
             warnings.warn(
                 "AdaMa order=2 with a piecewise-linear critic (ReLU-like activations): the critic's action "
@@ -480,7 +485,8 @@ class MADDPG(OffPolicyAlgorithm):
             start += len(params)
 
         critic_contribution = actor_contributions = None
-        use_optimizer = controller.direction == "optimizer"
+        # Plain SGD's direction is the gradient itself: no need to ask the optimizer (the paper's setting).
+        use_optimizer = controller.direction == "optimizer" and not self._plain_sgd
         if need_c:
             p_c = update_direction(self.policy.critic_optimizer, 0, list(critic_grads)) if use_optimizer else critic_grads
             critic_contribution = abs(float(_group_dots([p_c], [dj_dphi])[0]))
@@ -490,9 +496,8 @@ class MADDPG(OffPolicyAlgorithm):
         # The actors descend -J: their optimizers step by -l_a_i q_i with q_i their direction for -g_i, so the
         # ascent direction is p_i = -q_i, and <g_i, p_i> = <-g_i, q_i>.
         q = update_directions(self.policy.actors_optimizer, descent_grads) if use_optimizer else descent_grads
-        first_order = _group_dots(descent_grads, q)
         if order == 1 or (order == 2 and self._hessian_is_zero):
-            return objective.detach(), descent_grads, critic_contribution, first_order
+            return objective.detach(), descent_grads, critic_contribution, _group_dots(descent_grads, q)
 
         # u_i = (da_i/dtheta_i) p_i = -(da_i/dtheta_i) q_i: a JVP of each actor along its own step, pushed through
         # the layer inputs of the forward pass above.
@@ -502,6 +507,7 @@ class MADDPG(OffPolicyAlgorithm):
         if order == 2:
             # (H v) / B from one more backward through the graph of dJ/da (create_graph above).
             along = th.autograd.grad(dj_da, actions, grad_outputs=v)[0]
+            first_order = _group_dots(descent_grads, q)
             return objective.detach(), descent_grads, critic_contribution, first_order + self._per_agent_dots(u, along)
         shifted = (actions.detach() + v).requires_grad_(True)
         along = th.autograd.grad(self.critic(obs, shifted).mean(), shifted)[0]
