@@ -370,7 +370,10 @@ def make_lr_controller(
     ``adapt_direction=False``, the paper's "Adaptive l_c and ||l_a||").
 
     :param lr_controller: an alias or a controller instance (returned as is)
-    :param lr_controller_kwargs: keyword arguments of the aliased class; must be None or empty with an instance
+    :param lr_controller_kwargs: keyword arguments of the aliased class; must be None or empty with an instance.
+        Or a mapping from aliases to such keyword arguments, of which the chosen alias's apply: one config then holds
+        the settings of several controllers (``{"adama": {"m": 10}, "fixed": {"critic_lr": 8e-3, ...}}``), and
+        changing ``lr_controller`` alone switches between them.
     :param default_l: the total budget ``l`` when the kwargs do not give it. For ``"fixed"`` and
         ``"adaptive_direction"``, a rate the kwargs do not give (``critic_lr``, ``actor_lr_norm``) is ``l / 2``,
         the rate AdaMa starts from (``"fixed"`` also accepts ``l`` in the kwargs for that purpose).
@@ -391,6 +394,19 @@ def make_lr_controller(
     name = lr_controller.lower()
     if name not in LR_CONTROLLER_ALIASES:
         raise ValueError(f"Unknown lr_controller {lr_controller!r}: choose one of {LR_CONTROLLER_ALIASES}.")
+    by_alias = set(kwargs) & set(LR_CONTROLLER_ALIASES)
+    if by_alias:
+        if by_alias != set(kwargs):
+            raise ValueError(
+                f"lr_controller_kwargs mixes controllers' settings keyed by alias ({sorted(by_alias)}) with plain "
+                f"arguments ({sorted(set(kwargs) - by_alias)}): put every argument under its controller's alias."
+            )
+        if name not in kwargs:
+            raise ValueError(
+                f"lr_controller_kwargs holds settings for {sorted(kwargs)} but none for the chosen lr_controller "
+                f"{name!r}: add an entry {name!r} (an empty mapping for the defaults)."
+            )
+        kwargs = dict(kwargs[name] or {})
 
     if name == "fixed":
         half = kwargs.pop("l", default_l) / 2

@@ -1,0 +1,291 @@
+"""``python -m sb3_adama.experiments {run,grid,methods} --help``: the paper's comparisons and Fixed-lr grid search."""
+
+from __future__ import annotations
+
+import argparse
+import pathlib
+import sys
+from typing import Any
+
+from sb3_adama.experiments.config import ALGORITHMS, default_config, is_mpe, resolve_env_id
+from sb3_adama.experiments.methods import FIGURE_3, FIGURE_9, METHODS, parse_methods
+
+DESCRIPTION = """\
+Rerun the comparisons of Jiang & Lu, "Adaptive Learning Rates for Multi-Agent Reinforcement Learning" (AAMAS 2023)
+from the rl-zoo configs in zoo_configs/: `run` trains methods x seeds, `grid` is the Fixed-lr grid search on Optuna,
+`methods` lists the methods. Figures: python -m sb3_adama.plot --help."""
+
+
+def _common(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--algo", choices=ALGORITHMS, default="maddpg", help="the algorithm (default: %(default)s)")
+    parser.add_argument(
+        "--conf-file",
+        help="rl-zoo config whose entries give every setting (default: the repository's zoo_configs/ALGO.yml)",
+    )
+    parser.add_argument(
+        "--timesteps", type=int, help="training budget of each run in env steps (default: the entry's n_timesteps)"
+    )
+    parser.add_argument(
+        "--eval-freq", type=int, help="env steps between evaluations (default: a fiftieth of the budget)"
+    )
+    parser.add_argument(
+        "--eval-episodes", type=int, default=10, help="episodes per deterministic evaluation (default: %(default)s)"
+    )
+    parser.add_argument("--n-envs", type=int, help="env copies stepped together (default: the entry's n_envs, else 1)")
+    parser.add_argument(
+        "--hyperparams",
+        nargs="*",
+        metavar="KEY=VALUE",
+        help="constructor arguments replacing the entry's, Python literals (batch_size=256 "
+        'policy_kwargs="dict(net_arch=[64, 64], activation_fn=nn.Tanh)")',
+    )
+    parser.add_argument("--device", default="auto", help="torch device (default: %(default)s)")
+    parser.add_argument("--no-progress-bar", action="store_true", help="hide the progress bar")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="python -m sb3_adama.experiments", description=DESCRIPTION)
+    commands = parser.add_subparsers(dest="command", required=True, metavar="{run,grid,methods}")
+
+    run = commands.add_parser(
+        "run",
+        help="train methods x seeds in one or more envs, resumably",
+        description="Train every method with every seed in every env, in parallel worker processes. Each run writes "
+        "OUTPUT/ALGO/ENV/METHOD/seed_K/ (config.json, tb/, evaluations.csv, model.zip, done.json); OUTPUT/results.csv "
+        "holds every evaluation of every finished run and OUTPUT/summary.csv one line per run. Rerunning the command "
+        "skips finished runs and trains interrupted ones again from scratch.",
+    )
+    run.add_argument(
+        "--env",
+        required=True,
+        action="append",
+        help="env id or MPE short name (gt, cn, pp, cl); repeat or comma-separate",
+    )
+    run.add_argument(
+        "--methods",
+        help=f"comma-separated methods (see `methods`; default: Figure 3's {','.join(FIGURE_3)} in MPE, Figure 9's "
+        f"{','.join(FIGURE_9)} elsewhere)",
+    )
+    run.add_argument(
+        "--seeds", type=int, default=5, help="number of seeds, FIRST_SEED, FIRST_SEED + 1, ... (default: %(default)s)"
+    )
+    run.add_argument("--first-seed", type=int, default=0, help="the first seed (default: %(default)s)")
+    run.add_argument("--output", default="runs/experiments", help="output folder (default: %(default)s)")
+    run.add_argument("--workers", type=int, help="runs trained at once, one process each (default: one per core)")
+    run.add_argument(
+        "--log-freq",
+        type=int,
+        default=1,
+        help="log the learning rates every this many gradient steps (default: %(default)s)",
+    )
+    run.add_argument("--no-save-model", action="store_true", help="do not save each run's final model")
+    run.add_argument(
+        "--dry-run", action="store_true", help="list the runs and whether they are finished, train nothing"
+    )
+    _common(run)
+
+    grid = commands.add_parser(
+        "grid",
+        help="the Fixed-lr grid search over l_c and ||l_a|| on Optuna's GridSampler",
+        description="Grid search over the critic's rate l_c and the actors' ||l_a|| (the paper: each 0.001 to 0.01 in "
+        "steps of 0.001, 100 pairs) for one env, on Optuna's GridSampler. Workers on this machine (--workers) and on "
+        "others share the study through --storage; a worker killed mid-trial loses no finished trial, and its trial is "
+        "trained again by another worker (heartbeat, RDB storages). Rerunning the command resumes the study. "
+        "Trial runs "
+        "go to OUTPUT/STUDY/, all trials to OUTPUT/STUDY/trials.csv.",
+    )
+    grid.add_argument("--env", required=True, help="env id or MPE short name (gt, cn, pp, cl)")
+    grid.add_argument(
+        "--method", default="fixed", help="the method whose l_c and ||l_a|| are searched (default: %(default)s)"
+    )
+    grid.add_argument(
+        "--critic-lrs", default="0.001:0.01:0.001", help="l_c values, start:stop:step or a list (default: %(default)s)"
+    )
+    grid.add_argument(
+        "--actor-lr-norms", default="0.001:0.01:0.001", help="||l_a|| values, likewise (default: %(default)s)"
+    )
+    grid.add_argument(
+        "--seeds",
+        type=int,
+        default=1,
+        help="seeds per pair; the score is their mean final return (default: %(default)s)",
+    )
+    grid.add_argument("--output", default="runs/grid", help="output folder (default: %(default)s)")
+    grid.add_argument(
+        "--storage", help="Optuna storage URL or journal file *.log (default: sqlite:///OUTPUT/optuna.db)"
+    )
+    grid.add_argument("--study-name", help="the study's name (default: ALGO-ENV-METHOD-grid)")
+    grid.add_argument("--workers", type=int, default=1, help="worker processes on this machine (default: %(default)s)")
+    grid.add_argument("--n-trials", type=int, help="trials each worker runs at most (default: until the grid is done)")
+    grid.add_argument(
+        "--heartbeat-interval",
+        type=int,
+        default=30,
+        help="seconds between heartbeats of a running trial (default: %(default)s)",
+    )
+    grid.add_argument(
+        "--grace-period",
+        type=int,
+        help="seconds without heartbeat before a trial is stale (default: twice the interval)",
+    )
+    grid.add_argument(
+        "--max-retry", type=int, default=3, help="times a stale trial is trained again (default: %(default)s)"
+    )
+    grid.add_argument(
+        "--requeue-running",
+        action="store_true",
+        help="first fail and re-queue every running trial: for storages without heartbeat (journal files), "
+        "when no other worker is alive",
+    )
+    grid.add_argument("--tensorboard", action="store_true", help="write tensorboard logs of the trial runs")
+    grid.add_argument(
+        "--write-config", metavar="YAML", help="once the grid is done, write the best pair into this config's entry"
+    )
+    _common(grid)
+
+    commands.add_parser("methods", help="list the methods", description="List the methods `run` knows.")
+    return parser
+
+
+def _envs(values: list[str]) -> list[str]:
+    return [resolve_env_id(name.strip()) for value in values for name in value.split(",") if name.strip()]
+
+
+def _hyperparams(pairs: list[str] | None) -> dict[str, Any]:
+    from sb3_adama.train import parse_key_values
+
+    return parse_key_values(pairs)
+
+
+def _run(args: argparse.Namespace) -> int:
+    from sb3_adama.experiments.runner import plan_runs, run_experiments
+
+    env_ids = list(dict.fromkeys(_envs(args.env)))
+    if args.seeds < 1:
+        raise ValueError(f"--seeds must be >= 1, got {args.seeds}.")
+    methods = {}
+    for env_id in env_ids:
+        default = ",".join(FIGURE_3 if is_mpe(env_id) else FIGURE_9)
+        methods[env_id] = [method.name for method in parse_methods(args.methods or default)]
+    specs = plan_runs(
+        args.algo,
+        env_ids,
+        methods,
+        range(args.first_seed, args.first_seed + args.seeds),
+        args.output,
+        conf_file=args.conf_file,
+        timesteps=args.timesteps,
+        eval_freq=args.eval_freq,
+        eval_episodes=args.eval_episodes,
+        n_envs=args.n_envs,
+        hyperparams=_hyperparams(args.hyperparams),
+        save_model=not args.no_save_model,
+        log_freq=args.log_freq,
+        device=args.device,
+    )
+    if args.dry_run:
+        for spec in specs:
+            print(f"{'done   ' if spec.is_done() else 'pending'} {spec.name}  ({spec.timesteps} steps)")
+        return 0
+    summaries = run_experiments(specs, args.output, workers=args.workers, progress_bar=not args.no_progress_bar)
+    print(f"{len(summaries)} finished runs; results in {pathlib.Path(args.output) / 'results.csv'} and summary.csv")
+    return 0
+
+
+def _grid(args: argparse.Namespace) -> int:
+    from sb3_adama.experiments.config import write_fixed_rates
+    from sb3_adama.experiments.grid import (
+        GridSearch,
+        best_pair,
+        default_study_name,
+        open_study,
+        parse_grid,
+        requeue_running,
+        run_grid,
+        write_trials_csv,
+    )
+    from sb3_adama.experiments.methods import get_method
+    from sb3_adama.experiments.runner import plan_runs
+
+    env_id = resolve_env_id(args.env)
+    method = get_method(args.method)
+    if method.alias not in ("fixed", "adaptive_direction") or method.rate is not None:
+        raise ValueError(
+            f"--method {args.method!r} does not run on fixed l_c and ||l_a||: use fixed, adagrad, rmsprop, sgd or "
+            "adaptive_direction."
+        )
+    if args.seeds < 1:
+        raise ValueError(f"--seeds must be >= 1, got {args.seeds}.")
+    (template,) = plan_runs(
+        args.algo,
+        [env_id],
+        {env_id: [method.name]},
+        [0],
+        args.output,
+        conf_file=args.conf_file,
+        timesteps=args.timesteps,
+        eval_freq=args.eval_freq,
+        eval_episodes=args.eval_episodes,
+        n_envs=args.n_envs,
+        hyperparams=_hyperparams(args.hyperparams),
+        tensorboard=args.tensorboard,
+        save_model=False,
+        device=args.device,
+    )
+    search = GridSearch(
+        template=template,
+        critic_lrs=parse_grid(args.critic_lrs),
+        actor_lr_norms=parse_grid(args.actor_lr_norms),
+        seeds=list(range(args.seeds)),
+        storage=args.storage or f"sqlite:///{pathlib.Path(args.output) / 'optuna.db'}",
+        study_name=args.study_name or default_study_name(args.algo, env_id, method.name),
+        output=args.output,
+        heartbeat_interval=args.heartbeat_interval,
+        grace_period=args.grace_period,
+        max_retry=args.max_retry,
+        n_trials=args.n_trials,
+    )
+    if args.requeue_running:
+        print(f"re-queued {requeue_running(search)} running trial(s)", flush=True)
+    status = run_grid(search, workers=args.workers, progress_bar=not args.no_progress_bar)
+    study = open_study(search, heartbeat=False)
+    trials_csv = pathlib.Path(search.output) / search.study_name / "trials.csv"
+    write_trials_csv(study, trials_csv)
+    print(f"{len(status.complete)} of {status.n_points} pairs finished; every trial in {trials_csv}")
+    if not status.complete:
+        return 1
+    critic_lr, actor_lr_norm, score = best_pair(study)
+    print(f"best pair: critic_lr={critic_lr:g} actor_lr_norm={actor_lr_norm:g} (score {score:.4g})")
+    if args.write_config:
+        if not status.finished:
+            print(f"not writing {args.write_config}: the grid is not finished", file=sys.stderr)
+            return 1
+        note = f"grid search {search.study_name}: score {score:.4g} over {status.n_points} pairs"
+        write_fixed_rates(args.write_config, env_id, critic_lr, actor_lr_norm, note)
+        print(f"wrote the pair into {args.write_config} ({env_id})")
+    return 0 if status.finished else 1
+
+
+def _methods() -> int:
+    for method in METHODS.values():
+        print(f"{method.name:30s} {method.label}: {method.description}")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        if args.command == "methods":
+            return _methods()
+        if args.algo and args.conf_file is None:
+            args.conf_file = str(default_config(args.algo))
+        return _run(args) if args.command == "run" else _grid(args)
+    except ValueError as error:
+        parser.exit(2, f"{parser.prog} {args.command}: error: {error}\n")
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

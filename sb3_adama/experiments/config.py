@@ -1,0 +1,240 @@
+"""
+The rl-baselines3-zoo configs (``zoo_configs/<algo>.yml``) as constructor arguments, and a grid search's best rates
+written back into one.
+
+An entry is read as rl-zoo reads it: ``n_timesteps``, ``policy``, ``n_envs`` and ``env_kwargs`` are taken out,
+``policy_kwargs`` given as a string is evaluated with ``th`` and ``nn`` in scope, ``train_freq`` given as a list
+becomes a tuple, and every other key is an argument of the algorithm. ``callback`` is dropped: the experiment
+runner attaches its own callbacks (``LearningRateLogger`` among them).
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import math
+import pathlib
+import re
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch as th
+
+from sb3_adama.common.lr_controllers import LR_CONTROLLER_ALIASES
+
+# The repository's zoo_configs/, beside the package in a source checkout (an editable install).
+CONFIG_DIR = pathlib.Path(__file__).resolve().parents[2] / "zoo_configs"
+ALGORITHMS = ("maddpg", "dop")
+# rl-zoo keys the experiment runner cannot honour (they wrap or normalise the env in ways it does not replicate).
+_UNSUPPORTED_KEYS = ("normalize", "env_wrapper", "vec_env_wrapper", "frame_stack", "monitor_kwargs", "noise_type")
+
+
+def _require_yaml() -> Any:
+    try:
+        import yaml
+    except ImportError as error:
+        raise ImportError(f'Reading zoo configs needs PyYAML ({error}): pip install -e ".[zoo]".') from error
+    return yaml
+
+
+def algorithm_class(algo: str) -> type:
+    """
+    :param algo: ``"maddpg"`` or ``"dop"``
+    :return: the algorithm's class (DOP is imported only when asked for)
+    """
+    if algo == "maddpg":
+        from sb3_adama.maddpg import MADDPG
+
+        return MADDPG
+    if algo == "dop":
+        from sb3_adama.dop import DOP
+
+        return DOP
+    raise ValueError(f"Unknown algorithm {algo!r}: use one of {ALGORITHMS}.")
+
+
+def default_config(algo: str) -> pathlib.Path:
+    """The repository's ``zoo_configs/<algo>.yml``."""
+    if algo not in ALGORITHMS:
+        raise ValueError(f"Unknown algorithm {algo!r}: use one of {ALGORITHMS}.")
+    return CONFIG_DIR / f"{algo}.yml"
+
+
+def resolve_env_id(name: str) -> str:
+    """
+    :param name: a registered Gymnasium id, or an MPE scenario by any of its names (``"gt"``, ``"going_together"``,
+        ``"GoingTogether-v0"``), or a package id without its namespace (``"Ant-4x2-v0"``)
+    :return: the registered id, e.g. ``"sb3_adama/GoingTogether-v0"``
+    """
+    import sb3_adama  # noqa: F401  (registers the package's ids)
+    from sb3_adama.envs.mpe import SCENARIOS, scenario_name
+
+    try:
+        return SCENARIOS[scenario_name(name)][2]
+    except ValueError:
+        pass
+    for candidate in (name, f"sb3_adama/{name}"):
+        if candidate in gym.registry:
+            return candidate
+    raise ValueError(
+        f"Unknown env {name!r}: give a registered Gymnasium id (sb3_adama/GoingTogether-v0, sb3_adama/Ant-4x2-v0, "
+        f"...) or an MPE scenario's short name (gt, cn, pp, cl)."
+    )
+
+
+def env_tag(env_id: str) -> str:
+    """The env id as a folder name, as rl-zoo writes it (``sb3_adama-GoingTogether-v0``)."""
+    return env_id.replace("/", "-")
+
+
+def env_label(env_id: str) -> str:
+    """A short name for figures: the paper's abbreviation for MPE (``GT``), else the id without its namespace."""
+    from sb3_adama.envs.mpe import SCENARIOS
+
+    for _, _, scenario_id, short in SCENARIOS.values():
+        if scenario_id == env_id:
+            return short.upper()
+    return env_id.split("/", 1)[-1]
+
+
+def is_mpe(env_id: str) -> bool:
+    from sb3_adama.envs.mpe import SCENARIOS
+
+    return any(entry[2] == env_id for entry in SCENARIOS.values())
+
+
+def load_entry(conf_file: str | pathlib.Path, env_id: str) -> dict[str, Any]:
+    """
+    :param conf_file: an rl-zoo YAML config
+    :param env_id: its top-level key
+    :return: a copy of the entry, as the YAML has it
+    """
+    path = pathlib.Path(conf_file)
+    if not path.is_file():
+        raise ValueError(f"Config file {str(path)!r} not found: pass --conf-file with an rl-zoo YAML config.")
+    entries = _require_yaml().safe_load(path.read_text())
+    if not isinstance(entries, dict) or env_id not in entries:
+        known = sorted(entries) if isinstance(entries, dict) else []
+        raise ValueError(f"{path} has no entry for {env_id!r}; its entries are {known}.")
+    return copy.deepcopy(entries[env_id])
+
+
+@dataclasses.dataclass
+class EntrySettings:
+    """One config entry split as rl-zoo splits it."""
+
+    n_timesteps: int
+    n_envs: int
+    env_kwargs: dict[str, Any]
+    # Arguments of the algorithm's constructor (objects, not strings), ``policy`` included.
+    model_kwargs: dict[str, Any]
+
+
+def evaluate_kwargs_string(text: str, key: str) -> dict[str, Any]:
+    """``"dict(net_arch=[64, 64], activation_fn=nn.ReLU)"`` -> a dict (``th``, ``nn``, ``np`` in scope, as in rl-zoo)."""
+    try:
+        namespace = {"__builtins__": {}, "dict": dict, "list": list, "th": th, "nn": th.nn, "np": np}
+        value = eval(text, namespace)
+    except Exception as error:
+        raise ValueError(
+            f'Cannot evaluate {key}={text!r} ({error}); write it like "dict(net_arch=[64, 64])".'
+        ) from error
+    if not isinstance(value, dict):
+        raise ValueError(f"{key} must evaluate to a dict, got {value!r}.")
+    return value
+
+
+def split_entry(entry: dict[str, Any]) -> EntrySettings:
+    """
+    :param entry: a config entry (see :func:`load_entry`)
+    :return: its budget, number of envs, env arguments and constructor arguments
+    """
+    entry = copy.deepcopy(entry)
+    unsupported = sorted(set(_UNSUPPORTED_KEYS) & set(entry))
+    if unsupported:
+        raise ValueError(
+            f"The experiment runner does not support the rl-zoo keys {unsupported}: train such an entry with "
+            "`python -m sb3_adama.zoo train`, or remove them."
+        )
+    if "n_timesteps" not in entry:
+        raise ValueError("A config entry needs n_timesteps (its training budget in env steps).")
+    n_timesteps = int(float(entry.pop("n_timesteps")))
+    n_envs = int(entry.pop("n_envs", 1))
+    env_kwargs = dict(entry.pop("env_kwargs", None) or {})
+    entry.pop("callback", None)
+    for key in ("policy_kwargs", "replay_buffer_kwargs"):
+        if isinstance(entry.get(key), str):
+            entry[key] = evaluate_kwargs_string(entry[key], key)
+    if isinstance(entry.get("train_freq"), list):
+        entry["train_freq"] = tuple(entry["train_freq"])
+    entry.setdefault("policy", "MlpPolicy")
+    return EntrySettings(n_timesteps, n_envs, env_kwargs, entry)
+
+
+def controller_settings(model_kwargs: dict[str, Any], alias: str) -> dict[str, Any]:
+    """
+    The settings of controller ``alias`` in an entry's ``lr_controller_kwargs``: its part when they are keyed by alias
+    (as in the repository's configs), or all of them when they are plain and belong to the entry's ``lr_controller``.
+    """
+    kwargs = dict(model_kwargs.get("lr_controller_kwargs") or {})
+    if set(kwargs) & set(LR_CONTROLLER_ALIASES):
+        if alias not in kwargs:
+            raise ValueError(
+                f"The config entry's lr_controller_kwargs have no settings for {alias!r} (only for {sorted(kwargs)}): "
+                f"add an entry {alias!r} to them."
+            )
+        return dict(kwargs[alias] or {})
+    if model_kwargs.get("lr_controller", "adama") == alias:
+        return kwargs
+    raise ValueError(
+        f"The config entry's lr_controller_kwargs are those of {model_kwargs.get('lr_controller', 'adama')!r} only, "
+        f"but this method needs {alias!r}'s: key them by controller alias, as zoo_configs/maddpg.yml does."
+    )
+
+
+def _yaml_float(value: float) -> str:
+    """A float PyYAML reads back as a float (it reads ``1e-05``, without a dot, as a string)."""
+    text = repr(float(value))
+    if "e" in text and "." not in text.split("e")[0]:
+        mantissa, exponent = text.split("e")
+        text = f"{mantissa}.0e{exponent}"
+    return text
+
+
+def write_fixed_rates(
+    conf_file: str | pathlib.Path, env_id: str, critic_lr: float, actor_lr_norm: float, note: str
+) -> None:
+    """
+    Write a grid search's best pair into a config, in place: the entry's one-line ``fixed: {critic_lr: ...,
+    actor_lr_norm: ...}`` under ``lr_controller_kwargs`` gets the new rates and ``note`` as its comment; everything
+    else in the file, comments included, is kept (``adaptive_direction`` merges ``fixed`` in the repository's
+    configs, so it follows).
+
+    :param conf_file: the YAML config
+    :param env_id: the entry to change
+    :param critic_lr: the new l_c
+    :param actor_lr_norm: the new ||l_a||
+    :param note: the comment to put on that line
+    """
+    path = pathlib.Path(conf_file)
+    load_entry(path, env_id)  # the entry exists
+    lines = path.read_text().splitlines(keepends=True)
+    start = next(i for i, line in enumerate(lines) if re.match(rf"^['\"]?{re.escape(env_id)}['\"]?\s*:", line))
+    end = next((i for i in range(start + 1, len(lines)) if re.match(r"^[^\s#]", lines[i])), len(lines))
+    pattern = re.compile(r"^(\s+fixed:\s*(?:&[\w-]+\s+)?)\{[^}\n]*\}[^\n]*")
+    for i in range(start + 1, end):
+        match = pattern.match(lines[i])
+        if match:
+            newline = "\n" if lines[i].endswith("\n") else ""
+            rates = f"{{critic_lr: {_yaml_float(critic_lr)}, actor_lr_norm: {_yaml_float(actor_lr_norm)}}}"
+            lines[i] = f"{match.group(1)}{rates}  # {note}{newline}"
+            break
+    else:
+        raise ValueError(
+            f"The entry {env_id!r} of {path} has no one-line `fixed: {{critic_lr: ..., actor_lr_norm: ...}}` under "
+            "lr_controller_kwargs to update: add one (see zoo_configs/maddpg.yml)."
+        )
+    path.write_text("".join(lines))
+    written = controller_settings(split_entry(load_entry(path, env_id)).model_kwargs, "fixed")
+    assert math.isclose(written["critic_lr"], critic_lr) and math.isclose(written["actor_lr_norm"], actor_lr_norm)

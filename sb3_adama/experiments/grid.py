@@ -1,0 +1,407 @@
+"""
+The paper's grid search for Fixed lr (Jiang & Lu, AAMAS 2023, Section 4.1: l_c and ||l_a|| each from 0.001 to
+0.01 in steps of 0.001, 100 pairs) as an Optuna study with a ``GridSampler``.
+
+The study lives in an Optuna storage: an SQLite file by default, or any storage URL several workers (processes,
+machines) share (PostgreSQL, MySQL, or a journal file ``*.log``). Each trial trains the method (``fixed`` by
+default) with one pair for every seed and scores the pair by the mean of the runs' final evaluations. With an
+RDB storage every running trial records a heartbeat; a trial whose worker died (killed, machine lost) goes stale,
+is failed and re-queued by ``RetryHeartbeatStaleTrialCallback`` (formerly ``RetryFailedTrialCallback``), and
+another worker trains it again. Finished trials are never lost, and running the command again resumes the study:
+pairs that have no finished trial are trained, those whose every trial failed (an error, Ctrl-C) included.
+Each worker exits when every pair has a finished trial.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import json
+import math
+import multiprocessing
+import pathlib
+import sys
+import time
+import warnings
+from collections.abc import Sequence
+from typing import Any
+
+from sb3_adama.experiments.config import env_tag
+from sb3_adama.experiments.runner import RunSpec, available_cores, jsonable, run_one
+
+PARAMS = ("critic_lr", "actor_lr_norm")
+PAPER_GRID = tuple(round(0.001 * k, 10) for k in range(1, 11))
+
+
+def parse_grid(text: str) -> list[float]:
+    """``"0.001:0.01:0.001"`` (start:stop:step, stop included) or ``"0.002,0.005,0.008"`` -> the values."""
+    try:
+        if ":" in text:
+            start, stop, step = (float(part) for part in text.split(":"))
+            if step <= 0 or stop < start:
+                raise ValueError
+            count = math.floor((stop - start) / step + 1e-9) + 1
+            values = [round(start + k * step, 10) for k in range(count)]
+        else:
+            values = [float(part) for part in text.split(",") if part.strip()]
+    except ValueError:
+        raise ValueError(
+            f"Cannot read the grid {text!r}: write start:stop:step (0.001:0.01:0.001) or a list (0.002,0.005)."
+        ) from None
+    if not values or any(not math.isfinite(v) or v <= 0 for v in values):
+        raise ValueError(f"A grid holds learning rates > 0, got {text!r}.")
+    return sorted(set(values))
+
+
+@dataclasses.dataclass
+class GridSearch:
+    """
+    One grid search: the runs of a trial are ``template`` with the pair's rates and each seed.
+
+    :param template: the run settings (method, budget, evaluation, config arguments); seed and folder are replaced
+    :param critic_lrs: the grid's l_c values
+    :param actor_lr_norms: the grid's ||l_a|| values
+    :param seeds: each pair is trained with every seed; its score is the mean final evaluation
+    :param storage: an Optuna storage URL, or a journal file path ending in ``.log``
+    :param study_name: the study's name in the storage
+    :param output: trial runs go to ``output/<study_name>/lc<l_c>_la<||l_a||>/seed_<k>``
+    :param heartbeat_interval: seconds between a running trial's heartbeats (RDB storages)
+    :param grace_period: seconds without heartbeat after which a trial is stale (default: twice the interval)
+    :param max_retry: how many times a stale trial is re-queued
+    :param n_trials: trials one worker runs at most (default: until the grid is done)
+    """
+
+    template: RunSpec
+    critic_lrs: Sequence[float]
+    actor_lr_norms: Sequence[float]
+    seeds: Sequence[int]
+    storage: str
+    study_name: str
+    output: str
+    heartbeat_interval: int = 30
+    grace_period: int | None = None
+    max_retry: int = 3
+    n_trials: int | None = None
+
+    @property
+    def points(self) -> list[tuple[float, float]]:
+        return list(itertools.product(self.critic_lrs, self.actor_lr_norms))
+
+    def settings(self) -> dict[str, Any]:
+        """What defines the study: the runs' settings but the searched rates (the config's own may change), the grid."""
+        settings = {key: value for key, value in self.template.settings().items() if key != "seed"}
+        for name in PARAMS:
+            settings["model_kwargs"]["lr_controller_kwargs"].pop(name, None)
+        grid = {"critic_lrs": self.critic_lrs, "actor_lr_norms": self.actor_lr_norms, "seeds": self.seeds}
+        return jsonable({**settings, **grid})
+
+    def run_spec(self, critic_lr: float, actor_lr_norm: float, seed: int) -> RunSpec:
+        directory = (
+            pathlib.Path(self.output) / self.study_name / f"lc{critic_lr:g}_la{actor_lr_norm:g}" / f"seed_{seed}"
+        )
+        return dataclasses.replace(
+            self.template,
+            seed=seed,
+            directory=str(directory),
+            controller_overrides={"critic_lr": critic_lr, "actor_lr_norm": actor_lr_norm},
+        )
+
+
+def _optuna() -> Any:
+    try:
+        import optuna
+    except ImportError as error:
+        raise ImportError(f'The grid search needs Optuna ({error}): pip install -e ".[zoo]".') from error
+    return optuna
+
+
+def make_storage(
+    url: str, heartbeat_interval: int | None = None, grace_period: int | None = None, max_retry: int = 3
+) -> Any:
+    """
+    An Optuna storage for ``url``: a journal file for a path ending in ``.log`` (as rl-zoo reads ``--storage``),
+    else an RDB storage (``sqlite:///path.db``, ``postgresql://...``, ``mysql://...``) with heartbeats every
+    ``heartbeat_interval`` seconds and stale trials re-queued up to ``max_retry`` times.
+    """
+    optuna = _optuna()
+    if url.endswith(".log"):
+        pathlib.Path(url).parent.mkdir(parents=True, exist_ok=True)
+        return optuna.storages.JournalStorage(optuna.storages.journal.JournalFileBackend(url))
+    if "://" not in url:
+        raise ValueError(
+            f"--storage {url!r} is neither an Optuna storage URL (sqlite:///grid.db, postgresql://user@host/db, "
+            "mysql://...) nor a journal file path ending in .log."
+        )
+    engine_kwargs: dict[str, Any] = {}
+    if url.startswith("sqlite:///"):
+        pathlib.Path(url[len("sqlite:///") :]).parent.mkdir(parents=True, exist_ok=True)
+        # Several workers share the file: wait for its lock instead of failing at once.
+        engine_kwargs["connect_args"] = {"timeout": 60}
+    kwargs: dict[str, Any] = {"engine_kwargs": engine_kwargs}
+    if heartbeat_interval is not None:
+        retry = (
+            getattr(optuna.storages, "RetryHeartbeatStaleTrialCallback", None)
+            or optuna.storages.RetryFailedTrialCallback
+        )
+        with warnings.catch_warnings():
+            # Optuna marks its heartbeat as experimental (since 2.8); it is what makes a dead worker's trial retried.
+            warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+            callback = retry(max_retry=max_retry)
+        # Optuna < 4.9 names the callback failed_trial_callback.
+        callback_name = (
+            "heartbeat_stale_trial_callback"
+            if hasattr(optuna.storages, "RetryHeartbeatStaleTrialCallback")
+            else "failed_trial_callback"
+        )
+        kwargs.update({"heartbeat_interval": heartbeat_interval, "grace_period": grace_period, callback_name: callback})
+    from sqlalchemy.exc import SQLAlchemyError
+
+    for attempt in range(10):
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+                return optuna.storages.RDBStorage(url, **kwargs)
+        except SQLAlchemyError:
+            # Workers starting together race to create the tables of a new database: the losers try again.
+            if attempt == 9:
+                raise
+            time.sleep(0.2 * (attempt + 1))
+    raise AssertionError("unreachable")
+
+
+def _key(critic_lr: float, actor_lr_norm: float) -> tuple[float, float]:
+    return round(float(critic_lr), 12), round(float(actor_lr_norm), 12)
+
+
+@dataclasses.dataclass
+class GridStatus:
+    """Where a grid search stands: pairs by the states of their trials, and the trials waiting or running."""
+
+    n_points: int
+    complete: set[tuple[float, float]]
+    unstarted: set[tuple[float, float]]
+    failed_only: set[tuple[float, float]]
+    n_waiting: int
+    n_running: int
+
+    @property
+    def finished(self) -> bool:
+        """Every pair has a finished (complete) trial."""
+        return len(self.complete) == self.n_points
+
+
+def grid_status(study: Any, points: Sequence[tuple[float, float]]) -> GridStatus:
+    """Which pairs have a finished trial, which none at all, which only failed ones; how many trials wait or run."""
+    states = _optuna().trial.TrialState
+    by_point: dict[tuple[float, float], list[Any]] = {_key(*p): [] for p in points}
+    n_waiting = n_running = 0
+    for trial in study.get_trials(deepcopy=False):
+        n_waiting += trial.state == states.WAITING
+        n_running += trial.state == states.RUNNING
+        if all(name in trial.params for name in PARAMS):
+            key = _key(trial.params["critic_lr"], trial.params["actor_lr_norm"])
+            if key in by_point:
+                by_point[key].append(trial.state)
+    complete = {key for key, s in by_point.items() if states.COMPLETE in s}
+    unstarted = {key for key, s in by_point.items() if not s}
+    failed_only = {
+        key for key, s in by_point.items() if s and all(state in (states.FAIL, states.PRUNED) for state in s)
+    }
+    return GridStatus(len(by_point), complete, unstarted, failed_only, n_waiting, n_running)
+
+
+def open_study(search: GridSearch, heartbeat: bool = True) -> Any:
+    """Create the study, or load it and check that it is this grid search (the same settings)."""
+    optuna = _optuna()
+    storage = make_storage(
+        search.storage, search.heartbeat_interval if heartbeat else None, search.grace_period, search.max_retry
+    )
+    sampler = optuna.samplers.GridSampler(
+        {"critic_lr": list(search.critic_lrs), "actor_lr_norm": list(search.actor_lr_norms)}, seed=0
+    )
+    study = optuna.create_study(
+        storage=storage, study_name=search.study_name, sampler=sampler, direction="maximize", load_if_exists=True
+    )
+    settings = search.settings()
+    stored = study.user_attrs.get("sb3_adama_grid")
+    if stored is None:
+        study.set_user_attr("sb3_adama_grid", json.dumps(settings))
+    elif json.loads(stored) != settings:
+        before = json.loads(stored)
+        keys = sorted(key for key in set(before) | set(settings) if before.get(key) != settings.get(key))
+        raise ValueError(
+            f"The study {search.study_name!r} in {search.storage} is a grid search with other settings "
+            f"({', '.join(keys)}): "
+            "pass the same settings to resume it, or another --study-name."
+        )
+    return study
+
+
+def _objective(search: GridSearch) -> Any:
+    def objective(trial: Any) -> float:
+        critic_lr = trial.suggest_float("critic_lr", min(search.critic_lrs), max(search.critic_lrs))
+        actor_lr_norm = trial.suggest_float("actor_lr_norm", min(search.actor_lr_norms), max(search.actor_lr_norms))
+        print(f"trial {trial.number} started: critic_lr={critic_lr:g} actor_lr_norm={actor_lr_norm:g}", flush=True)
+        summaries = [run_one(search.run_spec(critic_lr, actor_lr_norm, seed)) for seed in search.seeds]
+        score = sum(s["final_mean_return"] for s in summaries) / len(summaries)
+        trial.set_user_attr("final_mean_returns", [s["final_mean_return"] for s in summaries])
+        trial.set_user_attr("timesteps", sum(s["timesteps"] for s in summaries))
+        trial.set_user_attr("episodes", sum(s["episodes"] for s in summaries))
+        trial.set_user_attr("wall_time_s", round(sum(s["wall_time_s"] for s in summaries), 2))
+        print(
+            f"trial {trial.number} finished: critic_lr={critic_lr:g} actor_lr_norm={actor_lr_norm:g} score={score:.4g}",
+            flush=True,
+        )
+        return score
+
+    return objective
+
+
+def work(search: GridSearch, progress_bar: bool = True) -> GridStatus:
+    """
+    One worker: train trials until every pair of the grid has a finished trial (or ``n_trials`` are done), then
+    return the grid's status. While the only unfinished pairs run in other workers it waits, so that it can train
+    again a trial whose worker died.
+    """
+    from tqdm import tqdm
+
+    optuna = _optuna()
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    study = open_study(search)
+    points = search.points
+    objective = _objective(search)
+    heartbeat = not search.storage.endswith(".log")
+    requeued: set[tuple[float, float]] = set()
+    n_trials = 0
+    status = grid_status(study, points)
+    bar = tqdm(
+        total=len(points),
+        initial=len(status.complete),
+        unit="pair",
+        desc=search.study_name,
+        disable=not progress_bar,
+        file=sys.stderr,
+    )
+    try:
+        while not status.finished and (search.n_trials is None or n_trials < search.n_trials):
+            if status.unstarted or status.n_waiting:
+                # One trial at a time, so that a pair is trained twice only when two workers race for the last one.
+                study.optimize(objective, n_trials=1, catch=(Exception,), gc_after_trial=True)
+                n_trials += 1
+            elif status.failed_only - requeued:
+                for key in sorted(status.failed_only - requeued):
+                    study.enqueue_trial(dict(zip(PARAMS, key)))
+                    requeued.add(key)
+            elif status.n_running and heartbeat:
+                # Another worker's trial: it finishes, or its heartbeat stops and it is failed and re-queued.
+                time.sleep(search.heartbeat_interval)
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+                    optuna.storages.fail_stale_trials(study)
+            else:
+                break
+            status = grid_status(study, points)
+            bar.update(len(status.complete) - bar.n)
+    finally:
+        bar.close()
+    if not status.finished and status.n_running and not heartbeat:
+        print(
+            f"{status.n_running} trial(s) still running: a journal storage has no heartbeat, so a trial of a worker "
+            "that "
+            "died stays running. Once no worker is alive, rerun with --requeue-running to train them again.",
+            file=sys.stderr,
+        )
+    return status
+
+
+def requeue_running(search: GridSearch) -> int:
+    """Fail every running trial and queue its pair again (for storages without heartbeat, when no worker is alive)."""
+    optuna = _optuna()
+    study = open_study(search, heartbeat=False)
+    count = 0
+    for trial in study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.RUNNING,)):
+        study.tell(trial.number, state=optuna.trial.TrialState.FAIL)
+        if all(name in trial.params for name in PARAMS):
+            study.enqueue_trial({name: trial.params[name] for name in PARAMS})
+        count += 1
+    return count
+
+
+def _work_quietly(search: GridSearch, threads: int) -> None:
+    import torch as th
+
+    th.set_num_threads(threads)
+    work(search, progress_bar=False)
+
+
+def run_grid(search: GridSearch, workers: int = 1, progress_bar: bool = True) -> GridStatus:
+    """
+    Run the grid search with ``workers`` processes on this machine (one: in this process), each with
+    ``cores // workers`` torch threads; more workers, here or on other machines, may join through the same storage.
+
+    :return: the grid's status once this machine's workers are done
+    """
+    if workers < 1:
+        raise ValueError(f"workers must be >= 1, got {workers}.")
+    open_study(search)  # created (and checked) once, before the workers race for it
+    if workers == 1:
+        return work(search, progress_bar)
+    from tqdm import tqdm
+
+    context = multiprocessing.get_context("spawn")
+    threads = max(1, available_cores() // workers)
+    processes = [context.Process(target=_work_quietly, args=(search, threads)) for _ in range(workers)]
+    for process in processes:
+        process.start()
+    study = open_study(search, heartbeat=False)
+    bar = tqdm(total=len(search.points), unit="pair", desc=search.study_name, disable=not progress_bar, file=sys.stderr)
+    try:
+        while any(process.is_alive() for process in processes):
+            time.sleep(2.0)
+            bar.update(len(grid_status(study, search.points).complete) - bar.n)
+    except KeyboardInterrupt:
+        for process in processes:
+            process.terminate()
+        raise
+    finally:
+        for process in processes:
+            process.join()
+        bar.close()
+    failed = [process.exitcode for process in processes if process.exitcode != 0]
+    if failed:
+        raise RuntimeError(f"{len(failed)} grid worker(s) exited with codes {failed}; rerun the command to resume.")
+    return grid_status(study, search.points)
+
+
+def best_pair(study: Any) -> tuple[float, float, float]:
+    """The best finished trial's (critic_lr, actor_lr_norm, score)."""
+    trial = study.best_trial
+    return trial.params["critic_lr"], trial.params["actor_lr_norm"], float(trial.value)
+
+
+def write_trials_csv(study: Any, path: pathlib.Path) -> None:
+    """One row per trial: number, state, the pair, the score, the training cost."""
+    import csv
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fields = ("number", "state", "critic_lr", "actor_lr_norm", "score", "timesteps", "episodes", "wall_time_s")
+    with path.open("w", newline="") as file:
+        writer = csv.writer(file)
+        writer.writerow(fields)
+        for trial in study.get_trials(deepcopy=False):
+            writer.writerow(
+                [
+                    trial.number,
+                    trial.state.name,
+                    trial.params.get("critic_lr"),
+                    trial.params.get("actor_lr_norm"),
+                    trial.value,
+                    trial.user_attrs.get("timesteps"),
+                    trial.user_attrs.get("episodes"),
+                    trial.user_attrs.get("wall_time_s"),
+                ]
+            )
+
+
+def default_study_name(algo: str, env_id: str, method: str) -> str:
+    return f"{algo}-{env_tag(env_id)}-{method}-grid"

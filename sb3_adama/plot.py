@@ -1,0 +1,409 @@
+"""
+The paper's figures from ``python -m sb3_adama.experiments run`` logs: ``python -m sb3_adama.plot --help``.
+
+- ``curves``: learning curves, mean ± std over seeds of the deterministic evaluations, one panel per env and one
+  line per method (Figure 3; Figures 7 and 9 with their methods), from ``INPUT/results.csv``
+- ``actor-rates``: the normalised actors' rates l_a_i / ||l_a|| over training, one panel per method that adapts
+  their direction (Figures 4 and 5), from the runs' tensorboard logs (``lr/actor_direction/<agent>``)
+- ``rates``: l_c and ||l_a|| over training, one panel per method that adapts them (Figure 6; ``lr/critic``,
+  ``lr/actor_norm``)
+- ``critic-contribution``: the critic's contribution |<dδ/dφ, dQ/dφ>| over training against m (Figure 8b;
+  ``adama/critic_contribution``, ``adama/m``)
+- ``all``: every one of them
+
+Each figure is written as ``OUTPUT/<name>.png`` (and ``.pdf``, by ``--formats``). The tensorboard figures take one
+seed (``--seed``); their curves are averaged over bins when a run logged more steps than ``--points``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import itertools
+import json
+import math
+import pathlib
+import sys
+from collections import defaultdict
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+KINDS = ("curves", "actor-rates", "rates", "critic-contribution")
+DIRECTION_CONTROLLERS = ("adama", "adaptive_direction")
+MAGNITUDE_CONTROLLERS = ("adama", "adaptive_magnitude")
+
+
+def _matplotlib() -> Any:
+    try:
+        from matplotlib.figure import Figure
+    except ImportError as error:
+        raise ImportError(f'The figures need matplotlib ({error}): pip install -e ".[plots]".') from error
+    return Figure
+
+
+def _labels() -> tuple[Any, Any]:
+    from sb3_adama.experiments.config import env_label
+    from sb3_adama.experiments.methods import METHODS
+
+    def method_label(name: str) -> str:
+        return METHODS[name].label if name in METHODS else name
+
+    return env_label, method_label
+
+
+def save(figure: Any, output: str | pathlib.Path, name: str, formats: Sequence[str]) -> list[pathlib.Path]:
+    """Write ``figure`` as ``output/name.<format>`` for every format; return the paths."""
+    output = pathlib.Path(output)
+    output.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for fmt in formats:
+        path = output / f"{name}.{fmt}"
+        figure.savefig(path, dpi=150, bbox_inches="tight")
+        paths.append(path)
+    return paths
+
+
+def _grid(n_panels: int, width: float = 4.0, height: float = 3.2) -> tuple[Any, list[Any]]:
+    Figure = _matplotlib()
+    cols = min(4, n_panels)
+    rows = math.ceil(n_panels / cols)
+    figure = Figure(figsize=(width * cols, height * rows), layout="constrained")
+    axes = [figure.add_subplot(rows, cols, i + 1) for i in range(n_panels)]
+    return figure, axes
+
+
+# ---------------------------------------------------------------------------------------------- learning curves
+
+
+def load_results(input_dir: str | pathlib.Path) -> list[dict[str, Any]]:
+    """The rows of ``input_dir/results.csv`` (rebuilt from the run folders when it is missing), numbers as floats."""
+    input_dir = pathlib.Path(input_dir)
+    path = input_dir / "results.csv"
+    if not path.is_file():
+        from sb3_adama.experiments.runner import collect_results
+
+        if not input_dir.is_dir():
+            raise ValueError(f"{str(input_dir)!r} is not a folder: pass --input with the OUTPUT of `experiments run`.")
+        collect_results(input_dir)
+    rows = []
+    with path.open(newline="") as file:
+        for row in csv.DictReader(file):
+            for key in ("seed", "timesteps", "episodes", "mean_return", "std_return"):
+                row[key] = float(row[key])
+            rows.append(row)
+    if not rows:
+        raise ValueError(f"{path} holds no finished run yet: train some with `python -m sb3_adama.experiments run`.")
+    return rows
+
+
+def learning_curves(rows: list[dict[str, Any]], x: str = "episodes") -> dict[tuple[str, str], dict[str, np.ndarray]]:
+    """
+    Mean and std over seeds of the evaluations, by (env, method). The k-th evaluations of the seeds are averaged
+    together (they are at the same env steps; with episodes of varying length their episode counts are averaged).
+
+    :return: ``{(env, method): {"x": ..., "mean": ..., "std": ..., "n_seeds": ...}}``
+    """
+    if x not in ("episodes", "timesteps"):
+        raise ValueError(f"x must be 'episodes' or 'timesteps', got {x!r}.")
+    runs: dict[tuple[str, str], dict[float, list[tuple[float, float, float]]]] = defaultdict(lambda: defaultdict(list))
+    for row in rows:
+        runs[(row["env"], row["method"])][row["seed"]].append((row["timesteps"], row[x], row["mean_return"]))
+    curves = {}
+    for key, seeds in runs.items():
+        series = [sorted(points) for points in seeds.values()]
+        length = min(len(points) for points in series)
+        xs = np.array([[p[1] for p in points[:length]] for points in series])
+        ys = np.array([[p[2] for p in points[:length]] for points in series])
+        curves[key] = {"x": xs.mean(axis=0), "mean": ys.mean(axis=0), "std": ys.std(axis=0), "n_seeds": len(series)}
+    return curves
+
+
+def figure_learning_curves(
+    rows: list[dict[str, Any]],
+    x: str = "episodes",
+    envs: Sequence[str] | None = None,
+    methods: Sequence[str] | None = None,
+) -> Any:
+    """Figure 3: one panel per env, one line (mean) and band (± std over seeds) per method."""
+    env_label, method_label = _labels()
+    curves = learning_curves(rows, x)
+    envs = list(envs or dict.fromkeys(env for env, _ in curves))
+    methods = list(methods or dict.fromkeys(method for _, method in curves))
+    figure, axes = _grid(len(envs))
+    for ax, env in zip(axes, envs):
+        for method in methods:
+            curve = curves.get((env, method))
+            if curve is None:
+                continue
+            line = ax.plot(curve["x"], curve["mean"], label=f"{method_label(method)} ({curve['n_seeds']})")[0]
+            ax.fill_between(
+                curve["x"],
+                curve["mean"] - curve["std"],
+                curve["mean"] + curve["std"],
+                color=line.get_color(),
+                alpha=0.2,
+            )
+        ax.set_title(env_label(env))
+        ax.set_xlabel("episodes" if x == "episodes" else "env steps")
+        ax.set_ylabel("mean team return")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize="small", title="method (seeds)", title_fontsize="small")
+    return figure
+
+
+# ---------------------------------------------------------------------------------------------- tensorboard figures
+
+
+def run_folders(input_dir: str | pathlib.Path) -> list[tuple[pathlib.Path, dict[str, Any]]]:
+    """Every run folder under ``input_dir`` (finished or not) with the settings from its ``config.json``."""
+    out = []
+    for path in sorted(pathlib.Path(input_dir).glob("*/*/*/seed_*/config.json")):
+        out.append((path.parent, json.loads(path.read_text())["settings"]))
+    return out
+
+
+def read_scalars(run_dir: str | pathlib.Path, prefixes: Sequence[str]) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """
+    The tensorboard scalars whose tags start with one of ``prefixes``, from every event file under ``run_dir``
+    (a run folder, or one tensorboard run such as ``tb/MADDPG_1``).
+
+    :return: ``{tag: (env steps, values)}``, sorted by step
+    """
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    series: dict[str, list[tuple[int, float]]] = defaultdict(list)
+    for events in sorted(pathlib.Path(run_dir).glob("**/events.out.tfevents.*")):
+        accumulator = EventAccumulator(str(events.parent), size_guidance={"scalars": 0})
+        accumulator.Reload()
+        for tag in accumulator.Tags()["scalars"]:
+            if tag.startswith(tuple(prefixes)):
+                series[tag].extend((event.step, event.value) for event in accumulator.Scalars(tag))
+    out = {}
+    for tag, points in series.items():
+        points.sort()
+        out[tag] = (np.array([p[0] for p in points], dtype=float), np.array([p[1] for p in points], dtype=float))
+    return out
+
+
+def _bin(x: np.ndarray, y: np.ndarray, points: int) -> tuple[np.ndarray, np.ndarray]:
+    """Means over ``points`` equal bins, when there are more values than that."""
+    if len(x) <= points:
+        return x, y
+    edges = np.linspace(0, len(x), points + 1).astype(int)
+    return (
+        np.array([x[a:b].mean() for a, b in itertools.pairwise(edges)]),
+        np.array([y[a:b].mean() for a, b in itertools.pairwise(edges)]),
+    )
+
+
+def _x_axis(run_dir: pathlib.Path, steps: np.ndarray, x: str) -> np.ndarray:
+    """Env steps, or episodes interpolated from the run's evaluations (which record both)."""
+    path = run_dir / "evaluations.csv"
+    if x == "timesteps" or not path.is_file():
+        return steps
+    with path.open(newline="") as file:
+        rows = list(csv.DictReader(file))
+    if len(rows) < 2:
+        return steps
+    return np.interp(steps, [float(r["timesteps"]) for r in rows], [float(r["episodes"]) for r in rows])
+
+
+def _select(
+    input_dir: str | pathlib.Path,
+    controllers: Sequence[str],
+    algo: str | None,
+    envs: Sequence[str] | None,
+    methods: Sequence[str] | None,
+    seed: int,
+) -> dict[tuple[str, str], list[tuple[pathlib.Path, dict[str, Any]]]]:
+    """Run folders of seed ``seed`` whose controller is one of ``controllers``, grouped by (algo, env)."""
+    groups: dict[tuple[str, str], list[tuple[pathlib.Path, dict[str, Any]]]] = defaultdict(list)
+    for run_dir, settings in run_folders(input_dir):
+        if settings["seed"] != seed or settings["model_kwargs"].get("lr_controller") not in controllers:
+            continue
+        if (algo and settings["algo"] != algo) or (envs and settings["env"] not in envs):
+            continue
+        if methods and settings["method"] not in methods:
+            continue
+        groups[(settings["algo"], settings["env"])].append((run_dir, settings))
+    return groups
+
+
+def _tensorboard_figures(
+    kind: str,
+    input_dir: str | pathlib.Path,
+    output: str | pathlib.Path,
+    formats: Sequence[str],
+    x: str,
+    algo: str | None,
+    envs: Sequence[str] | None,
+    methods: Sequence[str] | None,
+    seed: int,
+    points: int,
+    m_values: Sequence[float],
+) -> list[pathlib.Path]:
+    from tqdm import tqdm
+
+    env_label, method_label = _labels()
+    controllers = DIRECTION_CONTROLLERS if kind == "actor-rates" else MAGNITUDE_CONTROLLERS
+    prefixes = {"actor-rates": ["lr/actor_direction/"], "rates": ["lr/critic", "lr/actor_norm"]}.get(
+        kind, ["adama/critic_contribution", "adama/m"]
+    )
+    groups = _select(input_dir, controllers, algo, envs, methods, seed)
+    paths: list[pathlib.Path] = []
+    for (group_algo, env), runs in tqdm(groups.items(), desc=kind, unit="env", file=sys.stderr):
+        figure, axes = _grid(len(runs))
+        for ax, (run_dir, settings) in zip(axes, runs):
+            scalars = read_scalars(run_dir, prefixes)
+            for tag, (steps, values) in scalars.items():
+                if tag == "adama/m":
+                    continue
+                xs, ys = _bin(_x_axis(run_dir, steps, x), values, points)
+                label = {"lr/critic": "$l_c$", "lr/actor_norm": r"$\|l_a\|$"}.get(tag, tag.rsplit("/", 1)[-1])
+                ax.plot(xs, ys, label=label, linewidth=1.0)
+            if kind == "critic-contribution":
+                run_m = scalars.get("adama/m")
+                lines = sorted({*m_values, *([float(run_m[1][-1])] if run_m is not None else [])})
+                for m in lines:
+                    ax.axhline(m, linestyle="--", linewidth=0.8, color="black")
+                    ax.annotate(
+                        f"m = {m:g}", (0, m), xycoords=("axes fraction", "data"), fontsize="x-small", va="bottom"
+                    )
+                if scalars:
+                    ax.set_yscale("log")
+            ax.set_title(f"{method_label(settings['method'])}, {env_label(env)}, seed {seed}", fontsize="medium")
+            ax.set_xlabel("episodes" if x == "episodes" else "env steps")
+            ax.set_ylabel(
+                {"actor-rates": r"$l_{a_i} / \|l_a\|$", "rates": "learning rate"}.get(kind, "critic contribution")
+            )
+            ax.grid(alpha=0.3)
+            if ax.get_legend_handles_labels()[0]:
+                ax.legend(fontsize="small")
+        name = f"{kind.replace('-', '_')}_{group_algo}_{env.replace('/', '-')}_seed{seed}"
+        paths += save(figure, output, name, formats)
+    return paths
+
+
+# ---------------------------------------------------------------------------------------------- command line
+
+
+def make_figures(
+    kinds: Sequence[str],
+    input_dir: str | pathlib.Path,
+    output: str | pathlib.Path,
+    formats: Sequence[str] = ("png", "pdf"),
+    x: str = "episodes",
+    algo: str | None = None,
+    envs: Sequence[str] | None = None,
+    methods: Sequence[str] | None = None,
+    seed: int = 0,
+    points: int = 1000,
+    m_values: Sequence[float] = (),
+) -> list[pathlib.Path]:
+    """
+    Write the figures ``kinds`` (see :data:`KINDS`) from the experiment logs in ``input_dir`` to ``output``.
+
+    :param kinds: which figures
+    :param input_dir: an ``experiments run`` output folder
+    :param output: where the figures go
+    :param formats: file formats, e.g. ``("png", "pdf")``
+    :param x: the x-axis, ``"episodes"`` or ``"timesteps"``
+    :param algo: only this algorithm's runs (default: all)
+    :param envs: only these env ids (default: all)
+    :param methods: only these methods (default: all)
+    :param seed: the seed of the tensorboard figures
+    :param points: at most this many points per tensorboard curve
+    :param m_values: extra m values to draw in ``critic-contribution`` (the run's own m is always drawn)
+    :return: the paths written
+    """
+    unknown = sorted(set(kinds) - set(KINDS))
+    if unknown or not kinds:
+        raise ValueError(f"Unknown figure kinds {unknown}: choose among {KINDS} (or all).")
+    if x not in ("episodes", "timesteps"):
+        raise ValueError(f"x must be 'episodes' or 'timesteps', got {x!r}.")
+    if not pathlib.Path(input_dir).is_dir():
+        raise ValueError(f"{str(input_dir)!r} is not a folder: pass --input with the OUTPUT of `experiments run`.")
+    paths: list[pathlib.Path] = []
+    if "curves" in kinds:
+        rows = [
+            row for row in load_results(input_dir)
+            if (not algo or row["algo"] == algo) and (not envs or row["env"] in envs)
+            and (not methods or row["method"] in methods)
+        ]  # fmt: skip
+        for group_algo in dict.fromkeys(row["algo"] for row in rows):
+            figure = figure_learning_curves([row for row in rows if row["algo"] == group_algo], x, envs, methods)
+            paths += save(figure, output, f"curves_{group_algo}", formats)
+    for kind in kinds:
+        if kind != "curves":
+            paths += _tensorboard_figures(
+                kind, input_dir, output, formats, x, algo, envs, methods, seed, points, m_values
+            )
+    return paths
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="python -m sb3_adama.plot",
+        description="The paper's figures (learning curves, Fig. 3; normalised actor rates, Figs. 4-5; l_c and ||l_a||, "
+        "Fig. 6; critic contribution against m, Fig. 8b) from the logs of `python -m sb3_adama.experiments run`, "
+        "written as OUTPUT/<figure>.png and .pdf.",
+    )
+    parser.add_argument("kind", nargs="+", choices=[*KINDS, "all"], help="which figures")
+    parser.add_argument(
+        "--input", default="runs/experiments", help="the experiments' output folder (default: %(default)s)"
+    )
+    parser.add_argument("--output", default="figures", help="where the figures go (default: %(default)s)")
+    parser.add_argument("--formats", default="png,pdf", help="comma-separated file formats (default: %(default)s)")
+    parser.add_argument(
+        "--x", choices=("episodes", "timesteps"), default="episodes", help="x-axis (default: %(default)s)"
+    )
+    parser.add_argument("--algo", help="only this algorithm's runs")
+    parser.add_argument(
+        "--env", action="append", help="only these envs (ids or MPE short names; repeat or comma-separate)"
+    )
+    parser.add_argument("--methods", help="only these comma-separated methods")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the tensorboard figures (default: %(default)s)")
+    parser.add_argument(
+        "--points", type=int, default=1000, help="points per tensorboard curve at most (default: %(default)s)"
+    )
+    parser.add_argument(
+        "--m", default="", help="comma-separated m values to draw in critic-contribution, e.g. 40,50,60"
+    )
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        from sb3_adama.experiments.config import resolve_env_id
+
+        kinds = list(KINDS) if "all" in args.kind else list(dict.fromkeys(args.kind))
+        envs = [resolve_env_id(e.strip()) for value in args.env or [] for e in value.split(",") if e.strip()] or None
+        methods = [m.strip() for m in args.methods.split(",") if m.strip()] if args.methods else None
+        formats = [f.strip().lstrip(".") for f in args.formats.split(",") if f.strip()]
+        if not formats:
+            raise ValueError("--formats needs at least one format, e.g. png.")
+        try:
+            m_values = [float(m) for m in args.m.split(",") if m.strip()]
+        except ValueError:
+            raise ValueError(f"--m takes comma-separated numbers, got {args.m!r}.") from None
+        if args.points < 2:
+            raise ValueError("--points must be >= 2.")
+        paths = make_figures(
+            kinds, args.input, args.output, formats, args.x, args.algo, envs, methods, args.seed, args.points, m_values
+        )
+    except ValueError as error:
+        parser.exit(2, f"{parser.prog}: error: {error}\n")
+    for path in paths:
+        print(path)
+    if not paths:
+        print("No figure written: no run matches (see --algo, --env, --methods, --seed).", file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,173 @@
+"""
+rl-baselines3-zoo with sb3-adama's algorithms (the optional ``zoo`` extra):
+
+    python -m sb3_adama.zoo train --algo maddpg --env sb3_adama/GoingTogether-v0 --conf-file zoo_configs/maddpg.yml
+    python -m sb3_adama.zoo enjoy --algo maddpg --env sb3_adama/GoingTogether-v0 -f logs --no-render
+    python -m sb3_adama.zoo all_plots -a maddpg -e GoingTogether -f logs
+
+:func:`register` adds ``maddpg`` and ``dop`` to rl-zoo's algorithm table (``ALGOS``) and to its hyperparameter
+samplers (``HYPERPARAMS_SAMPLER``, ``HYPERPARAMS_CONVERTER``, so that ``-optimize`` works) and registers the
+package's env ids; :func:`main` then runs rl-zoo's own script, so all of its options (``--conf-file``,
+``--eval-freq``, ``--save-freq``, ``-tb``, ``--seed``, ``-optimize --storage ...``, ...) and outputs are rl-zoo's.
+The one addition: ``train`` and ``enjoy`` show rl-zoo's progress bar (``-P``) unless ``--no-progress`` is given.
+
+How rl-zoo reads a config entry, and what that means for ours: ``policy_kwargs`` given as a string is evaluated
+(with ``th`` and ``nn`` in scope); ``lr_controller_kwargs`` is passed as it is, so it is a YAML mapping; every key
+that is not one of rl-zoo's own (``n_timesteps``, ``policy``, ``n_envs``, ``env_kwargs``, ``callback``, ...) goes to
+the algorithm's constructor, so an unknown key fails there with a ``TypeError``; and ``learning_rate`` becomes a
+schedule, which MADDPG refuses: the configs give the budget ``l`` inside ``lr_controller_kwargs``.
+
+``-optimize`` tunes the configured controller's own parameters: ``m`` (log-uniform in [1, 1000]) for ``adama``
+and ``adaptive_magnitude``, ``critic_lr`` and ``actor_lr_norm`` (0.001 to 0.01 in steps of 0.001, the paper's
+grid as a search space) for ``fixed`` and ``adaptive_direction``. It reads which controller the entry configures
+from the study's user attributes, which rl-zoo writes when it creates the study; the controller's other settings
+are recorded as one-choice parameters, so that ``--trial-id`` rebuilds the whole controller.
+"""
+
+from __future__ import annotations
+
+import ast
+import importlib
+import sys
+from typing import Any
+
+from sb3_adama.common.lr_controllers import LR_CONTROLLER_ALIASES
+
+# script -> (module, function) of rl-zoo's command-line scripts (rl_zoo3.cli's table, imported one at a time:
+# the plotting scripts need seaborn and pandas, enjoy needs requests).
+SCRIPTS: dict[str, tuple[str, str]] = {
+    "train": ("rl_zoo3.train", "train"),
+    "enjoy": ("rl_zoo3.enjoy", "enjoy"),
+    "plot_train": ("rl_zoo3.plots.plot_train", "plot_train"),
+    "plot_from_file": ("rl_zoo3.plots.plot_from_file", "plot_from_file"),
+    "all_plots": ("rl_zoo3.plots.all_plots", "all_plots"),
+}
+USAGE = """\
+usage: python -m sb3_adama.zoo {train,enjoy,plot_train,plot_from_file,all_plots} [rl-zoo's arguments]
+
+rl-baselines3-zoo's scripts, with sb3-adama's algorithms (--algo maddpg, --algo dop) and envs added.
+`python -m sb3_adama.zoo SCRIPT --help` shows the script's own options. train and enjoy show a progress bar
+unless --no-progress is given. Configs: zoo_configs/maddpg.yml, zoo_configs/dop.yml (the paper's Tables 1 and 2).
+
+example:
+  python -m sb3_adama.zoo train --algo maddpg --env sb3_adama/GoingTogether-v0 \\
+      --conf-file zoo_configs/maddpg.yml -tb runs/zoo-tb --eval-freq 10000 --seed 0
+"""
+M_RANGE = (1.0, 1000.0)
+RATE_GRID = (0.001, 0.01, 0.001)
+
+
+def _require_zoo() -> None:
+    try:
+        import rl_zoo3  # noqa: F401
+    except ImportError as error:
+        raise ImportError(f'The rl-zoo launcher needs rl-baselines3-zoo ({error}): pip install -e ".[zoo]".') from error
+
+
+def algorithms() -> dict[str, type]:
+    """The algorithms to add to rl-zoo: ``maddpg``, and ``dop`` where it can be imported."""
+    from sb3_adama.maddpg import MADDPG
+
+    out: dict[str, type] = {"maddpg": MADDPG}
+    try:
+        from sb3_adama.dop import DOP
+    except ImportError:
+        pass
+    else:
+        out["dop"] = DOP
+    return out
+
+
+def register() -> None:
+    """Add sb3-adama's algorithms and samplers to rl-zoo's tables (in place, so every rl-zoo module sees them)."""
+    _require_zoo()
+    from rl_zoo3 import hyperparams_opt, utils
+
+    import sb3_adama  # noqa: F401  (registers the env ids)
+
+    for name, algorithm in algorithms().items():
+        utils.ALGOS[name] = algorithm
+        hyperparams_opt.HYPERPARAMS_SAMPLER[name] = sample_lr_controller_params
+        hyperparams_opt.HYPERPARAMS_CONVERTER[name] = convert_lr_controller_params
+
+
+def _configured_controller(trial: Any) -> tuple[str, dict[str, Any]]:
+    """The entry's controller alias and its settings, from the user attributes rl-zoo gives the study."""
+    attrs = trial.study.user_attrs
+    if "lr_controller" not in attrs:
+        raise ValueError(
+            "The study has no `lr_controller` user attribute, which rl-zoo writes when it creates a study: run the "
+            "optimisation through `python -m sb3_adama.zoo train -optimize` on a new --study-name."
+        )
+    alias = str(attrs["lr_controller"]).lower()
+    if alias not in LR_CONTROLLER_ALIASES:
+        raise ValueError(f"-optimize tunes the controllers {LR_CONTROLLER_ALIASES}, the entry configures {alias!r}.")
+    kwargs = ast.literal_eval(attrs.get("lr_controller_kwargs", "None")) or {}
+    if set(kwargs) & set(LR_CONTROLLER_ALIASES):
+        kwargs = kwargs.get(alias) or {}
+    return alias, dict(kwargs)
+
+
+def sample_lr_controller_params(trial: Any, n_actions: int, n_envs: int, additional_args: dict) -> dict[str, Any]:
+    """
+    rl-zoo's sampler for MADDPG and DOP: the configured controller's tunable parameters (see the module's text).
+
+    :param trial: the Optuna trial
+    :param n_actions: unused (rl-zoo's signature)
+    :param n_envs: unused
+    :param additional_args: unused
+    :return: ``lr_controller`` and ``lr_controller_kwargs``
+    """
+    alias, settings = _configured_controller(trial)
+    trial.suggest_categorical("lr_controller", [alias])
+    if alias in ("fixed", "adaptive_direction"):
+        low, high, step = RATE_GRID
+        tuned = {
+            "critic_lr": trial.suggest_float("critic_lr", low, high, step=step),
+            "actor_lr_norm": trial.suggest_float("actor_lr_norm", low, high, step=step),
+        }
+    else:
+        tuned = {"m": trial.suggest_float("m", *M_RANGE, log=True)}
+    for key, value in settings.items():
+        if key not in tuned:
+            # Recorded in the trial, so that convert_lr_controller_params rebuilds the whole controller.
+            trial.suggest_categorical(key, [value])
+    return convert_lr_controller_params(trial.params)
+
+
+def convert_lr_controller_params(params: dict[str, Any]) -> dict[str, Any]:
+    """A trial's parameters (``--trial-id``) as constructor arguments: ``lr_controller`` and its kwargs."""
+    params = dict(params)
+    alias = params.pop("lr_controller", "adama")
+    return {"lr_controller": alias, "lr_controller_kwargs": params}
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run rl-zoo's script ``argv[0]`` with the remaining arguments, after :func:`register`."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv or argv[0] in ("-h", "--help"):
+        print(USAGE)
+        return 0
+    script, rest = argv[0], argv[1:]
+    if script not in SCRIPTS:
+        print(USAGE, file=sys.stderr)
+        print(
+            f"python -m sb3_adama.zoo: error: unknown script {script!r}; choose one of {list(SCRIPTS)}", file=sys.stderr
+        )
+        return 2
+    if script in ("train", "enjoy"):
+        wants_help = any(arg in ("-h", "--help") for arg in rest)
+        if "--no-progress" in rest:
+            rest = [arg for arg in rest if arg != "--no-progress"]
+        elif not wants_help and not any(arg in ("-P", "--progress") for arg in rest):
+            rest = ["-P", *rest]
+    register()
+    module_name, function = SCRIPTS[script]
+    run = getattr(importlib.import_module(module_name), function)
+    sys.argv = [f"python -m sb3_adama.zoo {script}", *rest]
+    run()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

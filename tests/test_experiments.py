@@ -1,0 +1,135 @@
+"""The experiment runner: the paper's methods, seeded evaluations, resuming after an interruption."""
+
+import csv
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+import torch as th
+
+from sb3_adama import AdaMa, FixedLR
+from sb3_adama.experiments import METHODS, plan_runs, run_experiments
+from sb3_adama.experiments.__main__ import main
+from sb3_adama.experiments.runner import RunSpec, run_one
+
+GT = "sb3_adama/GoingTogether-v0"
+FAST = {"batch_size": 32, "learning_starts": 100, "buffer_size": 5000}
+
+
+def plan(output, methods=("adama",), seeds=(0,), timesteps=400, **kwargs):
+    return plan_runs(
+        "maddpg", [GT], {GT: list(methods)}, seeds, output, timesteps=timesteps, eval_freq=200, eval_episodes=4,
+        hyperparams=FAST, **kwargs,
+    )  # fmt: skip
+
+
+def build(spec: RunSpec):
+    from sb3_adama import MADDPG
+    from sb3_adama.envs.mpe import make_vec_env
+
+    return MADDPG(env=make_vec_env(GT, 1, seed=0), seed=0, **spec.constructor_kwargs())
+
+
+@pytest.mark.filterwarnings("ignore:AdaMa order=2")
+def test_methods_follow_section_4_1(tmp_path):
+    specs = {spec.method: spec for spec in plan(tmp_path, methods=list(METHODS))}
+    models = {name: build(spec) for name, spec in specs.items()}
+    optimizers = {name: type(model.policy.critic_optimizer) for name, model in models.items()}
+    # "Except AdaGrad, all other methods use SGD optimizer without momentum"; RMSprop and the Adam baselines aside.
+    assert optimizers.pop("adagrad") is th.optim.Adagrad and optimizers.pop("rmsprop") is th.optim.RMSprop
+    assert optimizers.pop("adam") is th.optim.Adam and optimizers.pop("adama_adam") is th.optim.Adam
+    assert set(optimizers.values()) == {th.optim.SGD}
+    assert all(model.policy.critic_optimizer.defaults.get("momentum", 0) == 0 for model in models.values())
+    controllers = {name: model.lr_controller for name, model in models.items()}
+    # Fixed lr, AdaGrad (its initial rates), RMSprop and SGD: Table 1's grid-searched rates, ||l_a|| / sqrt(N) each.
+    for name in ("fixed", "adagrad", "rmsprop", "sgd"):
+        assert isinstance(controllers[name], FixedLR) and controllers[name].critic_lr == 8e-3
+        np.testing.assert_allclose(controllers[name].actor_lrs, [3e-3 / np.sqrt(2)] * 2)
+    for name, order in (("adama", 1), ("adama_2nd", 2), ("adama_lookahead", "lookahead")):
+        c = controllers[name]
+        assert isinstance(c, AdaMa) and c.adapt_direction and c.adapt_magnitude and c.order == order and c.m == 10
+    for name, order in (("adaptive_direction", 1), ("adaptive_direction_2nd", 2)):
+        c = controllers[name]
+        assert not c.adapt_magnitude and (c.critic_lr, c.fixed_actor_lr_norm, c.order) == (8e-3, 3e-3, order)
+    assert not controllers["adaptive_magnitude"].adapt_direction and controllers["adaptive_magnitude"].m == 10
+    np.testing.assert_allclose([controllers["adam"].critic_lr, *controllers["adam"].actor_lrs], [0.01] * 3)
+    assert controllers["adama_adam"].auto_m and controllers["adama_adam"].l == 2e-2
+
+
+def test_a_run_is_reproducible_from_its_seed_and_evaluates_from_the_same_states(tmp_path):
+    first, second = plan(tmp_path / "a")[0], plan(tmp_path / "b")[0]
+    summaries = run_one(first), run_one(second)
+    for summary in summaries:
+        summary.pop("wall_time_s")
+    assert summaries[0] == summaries[1]
+    rows = [list(csv.DictReader((spec.path / "evaluations.csv").open())) for spec in (first, second)]
+    assert [int(r["timesteps"]) for r in rows[0]] == [0, 200, 400]
+    assert [r["mean_return"] for r in rows[0]] == [r["mean_return"] for r in rows[1]]
+    # Another seed: another initial policy, evaluated on the same episodes (so the same policy would score the same).
+    (other,) = plan(tmp_path / "c", seeds=(1,))
+    run_one(other)
+    assert list(csv.DictReader((other.path / "evaluations.csv").open()))[0]["mean_return"] != rows[0][0]["mean_return"]
+
+
+def test_finished_runs_are_kept_and_other_settings_refused(tmp_path):
+    (spec,) = plan(tmp_path)
+    run_experiments([spec], tmp_path, workers=1, progress_bar=False)
+    stamp = (spec.path / "done.json").stat().st_mtime_ns
+    run_experiments(plan(tmp_path), tmp_path, workers=1, progress_bar=False)
+    assert (spec.path / "done.json").stat().st_mtime_ns == stamp
+    with pytest.raises(ValueError, match="timesteps"):
+        run_experiments(plan(tmp_path, timesteps=600), tmp_path, workers=1, progress_bar=False)
+
+
+def test_rerun_after_an_interruption_redoes_only_the_unfinished_runs(tmp_path):
+    args = [
+        sys.executable, "-m", "sb3_adama.experiments", "run", "--env", "gt", "--methods", "adama,fixed", "--seeds", "2",
+        "--timesteps", "3000", "--eval-freq", "1000", "--eval-episodes", "4", "--output", str(tmp_path),
+        "--hyperparams", "batch_size=32", "learning_starts=100", "buffer_size=5000", "--no-progress-bar",
+    ]  # fmt: skip
+    process = subprocess.Popen([*args, "--workers", "1"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    runs = tmp_path / "maddpg" / "sb3_adama-GoingTogether-v0"
+    first, second = runs / "adama" / "seed_0", runs / "adama" / "seed_1"
+    deadline = time.time() + 120
+    while not ((first / "done.json").is_file() and (second / "evaluations.csv").is_file()):
+        assert process.poll() is None and time.time() < deadline, process.stderr.read() if process.poll() else "timeout"
+        time.sleep(0.05)
+    process.send_signal(signal.SIGKILL)
+    process.wait()
+    assert not (second / "done.json").is_file()
+    stamp = (first / "done.json").stat().st_mtime_ns
+
+    # Resumed, now with two worker processes.
+    assert main([*args[3:], "--workers", "2"]) == 0
+    assert (first / "done.json").stat().st_mtime_ns == stamp
+    for run in (first, second, runs / "fixed" / "seed_0", runs / "fixed" / "seed_1"):
+        steps = [int(r["timesteps"]) for r in csv.DictReader((run / "evaluations.csv").open())]
+        assert steps == [0, 1000, 2000, 3000]
+        assert len(list(run.glob("tb/*/events.out.tfevents.*"))) == 1
+    results = list(csv.DictReader((tmp_path / "results.csv").open()))
+    assert len(results) == 4 * 4 and {r["method"] for r in results} == {"adama", "fixed"}
+    summary = list(csv.DictReader((tmp_path / "summary.csv").open()))
+    assert sorted((r["method"], r["seed"]) for r in summary) == [
+        ("adama", "0"),
+        ("adama", "1"),
+        ("fixed", "0"),
+        ("fixed", "1"),
+    ]
+    assert all(int(r["episodes"]) == 300 for r in summary)
+
+
+def test_bad_input_names_the_fix(tmp_path, capsys):
+    with pytest.raises(SystemExit):
+        main(["run", "--env", "gt", "--methods", "adama,bogus", "--output", str(tmp_path)])
+    assert "Unknown method 'bogus'" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["run", "--env", "nowhere", "--output", str(tmp_path)])
+    assert "Unknown env 'nowhere'" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["run", "--env", "gt", "--conf-file", str(tmp_path / "missing.yml"), "--output", str(tmp_path)])
+    assert "not found" in capsys.readouterr().err
+    assert os.listdir(tmp_path) == []

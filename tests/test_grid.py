@@ -1,0 +1,105 @@
+"""The Fixed-lr grid search on Optuna: the grid, workers sharing one storage, a killed worker, writing the best pair."""
+
+import os
+import pathlib
+import shutil
+import subprocess
+import sys
+import time
+
+import optuna
+import pytest
+import yaml
+
+from sb3_adama.common.lr_controllers import make_lr_controller
+from sb3_adama.experiments.__main__ import main
+from sb3_adama.experiments.config import write_fixed_rates
+from sb3_adama.experiments.grid import PAPER_GRID, make_storage, parse_grid
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+GT = "sb3_adama/GoingTogether-v0"
+STUDY = "maddpg-sb3_adama-GoingTogether-v0-fixed-grid"
+
+
+def test_the_default_grid_is_the_papers(tmp_path):
+    assert parse_grid("0.001:0.01:0.001") == list(PAPER_GRID) == [round(0.001 * k, 3) for k in range(1, 11)]
+    assert parse_grid("0.005,0.002,0.005") == [0.002, 0.005]
+    for bad in ("0.01:0.001:0.001", "a,b", "0,0.1", "0.001:0.01"):
+        with pytest.raises(ValueError, match="grid"):
+            parse_grid(bad)
+    with pytest.raises(ValueError, match="storage URL"):
+        make_storage("runs/grid.db")
+    assert isinstance(make_storage(str(tmp_path / "journal" / "study.log")), optuna.storages.JournalStorage)
+
+
+def grid_command(output, *extra):
+    return [
+        sys.executable, "-m", "sb3_adama.experiments", "grid", "--env", "gt", "--critic-lrs", "0.004,0.008",
+        "--actor-lr-norms", "0.002,0.004", "--timesteps", "1500", "--eval-freq", "750", "--eval-episodes", "4",
+        "--output", str(output), "--hyperparams", "batch_size=32", "learning_starts=100", "buffer_size=5000",
+        "--heartbeat-interval", "1", "--no-progress-bar", *extra,
+    ]  # fmt: skip
+
+
+def test_two_workers_on_one_sqlite_storage_survive_killing_one(tmp_path):
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    logs = [open(tmp_path / f"worker_{k}.log", "w") for k in range(2)]
+    doomed, survivor = (
+        subprocess.Popen(grid_command(tmp_path), stdout=log, stderr=subprocess.STDOUT, env=env) for log in logs
+    )
+    # Kill the first worker in the middle of its second trial: its first trial is finished by then.
+    deadline = time.time() + 120
+    while (tmp_path / "worker_0.log").read_text().count("started") < 2:
+        assert doomed.poll() is None and time.time() < deadline, (tmp_path / "worker_0.log").read_text()
+        time.sleep(0.05)
+    doomed.kill()
+    doomed.wait()
+    assert survivor.wait(timeout=180) == 0, (tmp_path / "worker_1.log").read_text()
+    for log in logs:
+        log.close()
+
+    killed_log = (tmp_path / "worker_0.log").read_text()
+    assert killed_log.count("finished") == 1 and killed_log.count("started") == 2
+    study = optuna.load_study(study_name=STUDY, storage=f"sqlite:///{tmp_path / 'optuna.db'}")
+    complete = [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
+    pairs = {(t.params["critic_lr"], t.params["actor_lr_norm"]) for t in complete}
+    assert pairs == {(0.004, 0.002), (0.004, 0.004), (0.008, 0.002), (0.008, 0.004)}
+    # The killed worker's trial went stale, was failed and trained again by the survivor; nothing else failed.
+    failed = [t for t in study.trials if t.state == optuna.trial.TrialState.FAIL]
+    assert len(failed) == 1 and len(complete) == 4
+    retried = [t for t in complete if t.system_attrs.get("failed_trial") == failed[0].number]
+    assert len(retried) == 1 and retried[0].params == failed[0].params
+    assert (tmp_path / STUDY / "trials.csv").is_file()
+
+
+def test_rerunning_resumes_and_writes_the_best_pair_into_a_config(tmp_path, capsys):
+    config = tmp_path / "maddpg.yml"
+    shutil.copy(ROOT / "zoo_configs" / "maddpg.yml", config)
+    command = grid_command(tmp_path, "--timesteps", "300", "--eval-freq", "300")[3:]
+    assert main([*command, "--n-trials", "1"]) == 1
+    assert "1 of 4 pairs finished" in capsys.readouterr().out
+    assert main([*command, "--write-config", str(config)]) == 0
+    assert capsys.readouterr().out.count("started") == 3  # the finished pair was not trained again
+    study = optuna.load_study(study_name=STUDY, storage=f"sqlite:///{tmp_path / 'optuna.db'}")
+    best = study.best_trial.params
+    entries = yaml.safe_load(config.read_text())
+    fixed = make_lr_controller("fixed", entries[GT]["lr_controller_kwargs"], 1.0)
+    assert (fixed.critic_lr, fixed.fixed_actor_lr_norm) == (best["critic_lr"], best["actor_lr_norm"])
+    # adaptive_direction merges fixed's rates; the other entries and the comments are untouched.
+    assert entries[GT]["lr_controller_kwargs"]["adaptive_direction"]["critic_lr"] == best["critic_lr"]
+    original = yaml.safe_load((ROOT / "zoo_configs" / "maddpg.yml").read_text())
+    assert {k: v for k, v in entries.items() if k != GT} == {k: v for k, v in original.items() if k != GT}
+    assert "# Table 1 (MPE), going together (GT)" in config.read_text() and f"grid search {STUDY}" in config.read_text()
+    # The same command with other settings is refused: the study is another grid search.
+    with pytest.raises(SystemExit):
+        main(grid_command(tmp_path, "--timesteps", "500")[3:])
+    assert "other settings (eval_freq, timesteps)" in capsys.readouterr().err
+
+
+def test_write_fixed_rates_needs_the_one_line_mapping(tmp_path):
+    config = tmp_path / "c.yml"
+    config.write_text(f"{GT}:\n  n_timesteps: 10\n  lr_controller: fixed\n  lr_controller_kwargs: {{critic_lr: 0.1}}\n")
+    with pytest.raises(ValueError, match="one-line `fixed:"):
+        write_fixed_rates(config, GT, 0.001, 0.002, "note")
+    with pytest.raises(ValueError, match="no entry"):
+        write_fixed_rates(config, "sb3_adama/Clustering-v0", 0.001, 0.002, "note")

@@ -1,0 +1,70 @@
+"""The figures command writes the paper's figures from a small experiment log."""
+
+import pytest
+
+from sb3_adama.experiments import plan_runs, run_experiments
+from sb3_adama.plot import learning_curves, main
+
+GT = "sb3_adama/GoingTogether-v0"
+
+
+@pytest.fixture(scope="module")
+def small_log(tmp_path_factory):
+    output = tmp_path_factory.mktemp("experiments")
+    specs = plan_runs(
+        "maddpg", [GT], {GT: ["adama", "fixed"]}, [0, 1], output, timesteps=600, eval_freq=200, eval_episodes=4,
+        hyperparams={"batch_size": 32, "learning_starts": 100, "buffer_size": 2000}, save_model=False,
+    )  # fmt: skip
+    run_experiments(specs, output, workers=1, progress_bar=False)
+    return output
+
+
+def test_plot_all_writes_every_figure(small_log, tmp_path, capsys):
+    assert main(["all", "--input", str(small_log), "--output", str(tmp_path), "--m", "5,20"]) == 0
+    names = {path.name for path in tmp_path.iterdir()}
+    stems = ["curves_maddpg"] + [
+        f"{kind}_maddpg_sb3_adama-GoingTogether-v0_seed0" for kind in ("actor_rates", "rates", "critic_contribution")
+    ]
+    assert names == {f"{stem}.{fmt}" for stem in stems for fmt in ("png", "pdf")}
+    for path in tmp_path.iterdir():
+        assert path.read_bytes().startswith(b"\x89PNG\r\n\x1a\n" if path.suffix == ".png" else b"%PDF-")
+        assert path.stat().st_size > 10_000
+    assert sorted(capsys.readouterr().out.split()) == sorted(str(tmp_path / name) for name in names)
+
+
+def test_learning_curves_are_mean_and_std_over_seeds(small_log):
+    rows = [
+        {"env": GT, "method": "m", "seed": seed, "timesteps": t, "episodes": t / 10, "mean_return": r}
+        for seed, returns in ((0, (1.0, 3.0)), (1, (3.0, 7.0)))
+        for t, r in zip((0.0, 100.0), returns)
+    ]
+    curve = learning_curves(rows)[(GT, "m")]
+    assert curve["x"].tolist() == [0.0, 10.0] and curve["mean"].tolist() == [2.0, 5.0]
+    assert curve["std"].tolist() == [1.0, 2.0] and curve["n_seeds"] == 2
+
+
+def test_filters_and_bad_input(small_log, tmp_path, capsys):
+    assert (
+        main(
+            [
+                "curves",
+                "--input",
+                str(small_log),
+                "--output",
+                str(tmp_path),
+                "--formats",
+                "png",
+                "--methods",
+                "fixed",
+                "--x",
+                "timesteps",
+            ]
+        )
+        == 0
+    )
+    assert [path.name for path in tmp_path.iterdir()] == ["curves_maddpg.png"]
+    # Only AdaMa adapts the rates among these runs; asking for Fixed lr's rates finds nothing to draw.
+    assert main(["rates", "--input", str(small_log), "--output", str(tmp_path / "none"), "--methods", "fixed"]) == 1
+    with pytest.raises(SystemExit):
+        main(["curves", "--input", str(tmp_path / "missing")])
+    assert "not a folder" in capsys.readouterr().err

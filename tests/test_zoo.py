@@ -1,0 +1,185 @@
+"""The rl-zoo configs hold the paper's Tables 1 and 2, every entry builds a model, and rl-zoo runs them."""
+
+import argparse
+import os
+import pathlib
+import subprocess
+import sys
+
+import gymnasium as gym
+import numpy as np
+import optuna
+import pytest
+import torch as th
+import yaml
+
+import sb3_adama
+from sb3_adama import DOP, MADDPG, AdaMa, FixedLR
+from sb3_adama.common.lr_controllers import LR_CONTROLLER_ALIASES, make_lr_controller
+from sb3_adama.zoo import convert_lr_controller_params, main, sample_lr_controller_params
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+CONFIGS = {"maddpg": ROOT / "zoo_configs" / "maddpg.yml", "dop": ROOT / "zoo_configs" / "dop.yml"}
+ENTRIES = [(algo, env_id) for algo, path in CONFIGS.items() for env_id in yaml.safe_load(path.read_text())]
+MUJOCO = ("sb3_adama/HalfCheetah-2x3-v0", "sb3_adama/Ant-4x2-v0")
+
+# Table 1: horizon, gamma, buffer size, l_c and ||l_a|| of Fixed lr's grid search, m.
+TABLE_1 = {
+    "sb3_adama/GoingTogether-v0": (10, 0.96, 500_000, 8e-3, 3e-3, 10),
+    "sb3_adama/CooperativeNavigation-v0": (6, 0.9, 500_000, 9e-3, 2e-3, 5),
+    "sb3_adama/PredatorPrey-v0": (20, 0.97, 1_000_000, 7e-3, 2e-3, 50),
+    "sb3_adama/Clustering-v0": (10, 0.95, 1_000_000, 8e-3, 1e-3, 80),
+}
+
+
+def entry(algo, env_id):
+    return yaml.safe_load(CONFIGS[algo].read_text())[env_id]
+
+
+def build_with_rl_zoo(algo, env_id, tmp_path, **overrides):
+    """The model rl-zoo's ExperimentManager builds from the entry (what `train` would train)."""
+    from rl_zoo3.exp_manager import ExperimentManager
+
+    from sb3_adama.zoo import register
+
+    register()
+    manager = ExperimentManager(
+        argparse.Namespace(), algo, env_id, str(tmp_path), eval_freq=-1, hyperparams={"buffer_size": 1000, **overrides},
+        config=str(CONFIGS[algo]), seed=0, verbose=0, device="cpu",
+    )  # fmt: skip
+    model, _ = manager.setup_experiment()
+    return model
+
+
+@pytest.mark.parametrize(("algo", "env_id"), ENTRIES)
+def test_every_config_entry_builds_a_model(algo, env_id, tmp_path):
+    if env_id in MUJOCO:
+        pytest.importorskip("gymnasium_robotics")
+    model = build_with_rl_zoo(algo, env_id, tmp_path)
+    assert type(model) is {"maddpg": MADDPG, "dop": DOP}[algo]
+    controller = model.lr_controller
+    assert isinstance(controller, AdaMa) and controller.adapt_direction and controller.adapt_magnitude
+    assert type(model.policy.critic_optimizer) is th.optim.SGD and type(model.policy.actors_optimizer) is th.optim.SGD
+    assert model.batch_size == 1024
+    assert model.policy_kwargs["net_arch"] == [64, 64] and model.policy_kwargs["activation_fn"] is th.nn.ReLU
+    assert (controller.alpha, model.train_freq.frequency, model.gradient_steps) == (0.99, 1, 1)
+    if env_id in TABLE_1:
+        horizon, gamma, buffer_size, critic_lr, actor_lr_norm, m = TABLE_1[env_id]
+        raw = entry(algo, env_id)
+        assert raw["env_kwargs"]["horizon"] == horizon and raw["buffer_size"] == buffer_size
+        assert model.gamma == gamma and (controller.l, controller.m, controller.epsilon) == (1e-2, m, 0.1)
+        assert (model.tau, model.target_update_interval) == (1.0, 20)
+        assert (model.exploration_final_eps, model.exploration_episodes) == (0.1, 10_000)
+        fixed = make_lr_controller("fixed", raw["lr_controller_kwargs"], 1.0)
+        assert (fixed.critic_lr, fixed.fixed_actor_lr_norm) == (critic_lr, actor_lr_norm)
+    else:
+        from sb3_adama.envs.mamujoco import table2_kwargs
+
+        table = table2_kwargs(algo, env_id, "adama")
+        assert model.gamma == table["gamma"] and controller.l == table["learning_rate"]
+        assert (controller.m, controller.epsilon) == (table["lr_controller_kwargs"]["m"], 0.05)
+        assert (model.tau, model.target_update_interval, model.exploration_episodes) == (0.02, 1, 1000)
+        sgd = table2_kwargs(algo, env_id, "sgd")["lr_controller_kwargs"]
+        fixed = make_lr_controller("fixed", entry(algo, env_id)["lr_controller_kwargs"], 1.0)
+        assert fixed.critic_lr == pytest.approx(sgd["critic_lr"])
+        assert fixed.fixed_actor_lr_norm == pytest.approx(sgd["actor_lr_norm"])
+
+
+def test_changing_lr_controller_alone_switches_to_every_method(tmp_path):
+    raw = entry("maddpg", "sb3_adama/PredatorPrey-v0")["lr_controller_kwargs"]
+    assert set(raw) == set(LR_CONTROLLER_ALIASES)
+    model = build_with_rl_zoo("maddpg", "sb3_adama/PredatorPrey-v0", tmp_path, lr_controller="fixed")
+    assert isinstance(model.lr_controller, FixedLR)
+    np.testing.assert_allclose(model.lr_controller.actor_lrs, [2e-3 / 2] * 4)  # ||l_a|| / sqrt(N)
+    direction = make_lr_controller("adaptive_direction", raw, 1.0)
+    assert (direction.critic_lr, direction.adapt_magnitude, direction.alpha) == (7e-3, False, 0.99)
+    with pytest.raises(ValueError, match="add an entry 'fixed'"):
+        make_lr_controller("fixed", {"adama": {"m": 1.0}}, 1.0)
+    with pytest.raises(ValueError, match="mixes"):
+        make_lr_controller("adama", {"adama": {"m": 1.0}, "m": 2.0}, 1.0)
+
+
+def run_cli(*args, cwd, timeout=240):
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    result = subprocess.run(
+        [sys.executable, "-m", "sb3_adama.zoo", *args],
+        cwd=cwd,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    return result.stdout + result.stderr
+
+
+def test_launcher_trains_1k_steps_from_a_config_then_enjoy_replays_it(tmp_path):
+    run_cli(
+        "train", "--algo", "maddpg", "--env", "sb3_adama/GoingTogether-v0", "--conf-file", str(CONFIGS["maddpg"]),
+        "-n", "1000", "-params", "learning_starts:200", "batch_size:64", "--eval-freq", "500", "--eval-episodes", "2",
+        "--save-freq", "500", "-tb", "tb", "-f", "logs", "--seed", "0", cwd=tmp_path,
+    )  # fmt: skip
+    run = tmp_path / "logs" / "maddpg" / "sb3_adama-GoingTogether-v0_1"
+    assert (run / "sb3_adama-GoingTogether-v0.zip").is_file() and (run / "rl_model_1000_steps.zip").is_file()
+    evaluations = np.load(run / "evaluations.npz")
+    np.testing.assert_array_equal(evaluations["timesteps"], [500, 1000])
+    model = MADDPG.load(run / "sb3_adama-GoingTogether-v0.zip")
+    assert model.num_timesteps == 1000 and model._n_updates > 50 and model.lr_controller.m == 10
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    (events,) = (tmp_path / "tb" / "sb3_adama-GoingTogether-v0").glob("MADDPG_1")
+    accumulator = EventAccumulator(str(events))
+    accumulator.Reload()
+    assert {"lr/critic", "lr/actor_direction/agent_0", "eval/mean_reward"} <= set(accumulator.Tags()["scalars"])
+
+    out = run_cli(
+        "enjoy", "--algo", "maddpg", "--env", "sb3_adama/GoingTogether-v0", "-f", "logs", "--no-render", "-n", "30",
+        "--deterministic", "--no-progress", cwd=tmp_path,
+    )  # fmt: skip
+    assert "3 Episodes" in out and "Mean reward" in out
+    # rl-zoo's plotting scripts read the same logs.
+    run_cli(
+        "all_plots", "-a", "maddpg", "-e", "GoingTogether", "-f", "logs", "--no-display", "-o", "plots", cwd=tmp_path
+    )
+    assert (tmp_path / "plots.pkl").is_file()
+
+
+def test_optimize_tunes_the_configured_controller(tmp_path):
+    storage = f"sqlite:///{tmp_path / 'optuna.db'}"
+    run_cli(
+        "train", "--algo", "maddpg", "--env", "sb3_adama/GoingTogether-v0", "--conf-file", str(CONFIGS["maddpg"]),
+        "-n", "300", "-params", "learning_starts:100", "batch_size:32", "lr_controller:'fixed'", "-optimize",
+        "--n-trials", "2", "--n-evaluations", "1", "--eval-episodes", "2", "--storage", storage, "--study-name", "fixed",
+        "--sampler", "random", "--pruner", "none", "--no-optim-plots", "-f", "logs", "--seed", "0", cwd=tmp_path,
+    )  # fmt: skip
+    trials = optuna.load_study(study_name="fixed", storage=storage).trials
+    assert len(trials) == 2 and all(t.state == optuna.trial.TrialState.COMPLETE for t in trials)
+    for trial in trials:
+        assert trial.params["lr_controller"] == "fixed"
+        assert 1e-3 <= trial.params["critic_lr"] <= 1e-2 and 1e-3 <= trial.params["actor_lr_norm"] <= 1e-2
+        # --trial-id rebuilds the whole controller from the trial's parameters.
+        rebuilt = convert_lr_controller_params(trial.params)
+        controller = make_lr_controller(rebuilt["lr_controller"], rebuilt["lr_controller_kwargs"], 1.0)
+        assert controller.critic_lr == trial.params["critic_lr"]
+
+
+def test_sampler_tunes_m_and_keeps_the_other_adama_settings():
+    study = optuna.create_study()
+    settings = entry("maddpg", "sb3_adama/Clustering-v0")
+    # What rl-zoo writes into a study it creates.
+    study.set_user_attr("lr_controller", "adama")
+    study.set_user_attr("lr_controller_kwargs", str(settings["lr_controller_kwargs"]))
+    sampled = sample_lr_controller_params(study.ask(), 16, 1, {})
+    kwargs = sampled["lr_controller_kwargs"]
+    assert sampled["lr_controller"] == "adama" and 1.0 <= kwargs["m"] <= 1000.0 and kwargs["m"] != 80
+    assert (kwargs["l"], kwargs["alpha"], kwargs["epsilon"]) == (1e-2, 0.99, 0.1)
+    with pytest.raises(ValueError, match="user attribute"):
+        sample_lr_controller_params(optuna.create_study().ask(), 16, 1, {})
+
+
+def test_launcher_help_and_unknown_script(capsys):
+    assert main(["--help"]) == 0
+    assert "--algo maddpg" in capsys.readouterr().out
+    assert main(["bogus"]) == 2
+    assert "unknown script 'bogus'" in capsys.readouterr().err
+    assert "sb3_adama/GoingTogether-v0" in gym.registry and sb3_adama.MADDPG is MADDPG
