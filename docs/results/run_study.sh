@@ -1,0 +1,62 @@
+#!/usr/bin/env bash
+# The CPU study of docs/RESULTS.md, stage by stage. Every stage is resumable: rerunning it skips finished runs
+# (and finished grid trials) and retrains interrupted ones. Raw runs go to runs/study/ (not committed); the
+# per-run summaries (runs/study/*/summary.csv, trials.csv) are copied to docs/results/ when published.
+#
+#   bash docs/results/run_study.sh grid        # Fixed-lr grid search, 4 x 4 pairs, per MPE scenario
+#   bash docs/results/run_study.sh mpe         # the paper's methods and Adam, 5 seeds, 4 scenarios
+#   bash docs/results/run_study.sh m           # predator-prey, m = 40, 50, 60, auto
+#
+# Budgets (CPU, 2 cores): 1e4 episodes per MPE run, exploration annealed over 2e3 episodes (the paper: 1e4),
+# 16 env copies stepped together (16 episodes, then 16 gradient steps). Pass FULL=1 for the configs' own
+# budgets (5e4 episodes, exploration over 1e4 episodes, one env), the paper's setting.
+set -euo pipefail
+cd "$(dirname "${BASH_SOURCE[0]}")/../.."
+PY=.venv/bin/python
+CONF=docs/results/study_maddpg.yml
+OUT=runs/study
+GRID_LRS=0.001,0.004,0.007,0.01
+declare -A STEPS=([gt]=100000 [cn]=60000 [pp]=200000 [cl]=100000)
+if [ "${FULL:-0}" = 1 ]; then
+    budget() { echo ""; }
+    EXPLORE=()
+    NENVS=()
+else
+    budget() { echo "--timesteps ${STEPS[$1]}"; }
+    EXPLORE=(--hyperparams exploration_episodes=2000)
+    NENVS=(--n-envs 16)
+fi
+PAPER_METHODS=adama,fixed,adaptive_direction,adaptive_direction_2nd,adaptive_direction_lookahead,adaptive_magnitude,adagrad
+PRACTICE_METHODS=adam,adama_adam
+
+case "${1:-}" in
+grid)
+    for env in gt cn pp cl; do
+        $PY -m sb3_adama.experiments grid --env "$env" --conf-file "$CONF" --critic-lrs "$GRID_LRS" \
+            --actor-lr-norms "$GRID_LRS" $(budget "$env") "${NENVS[@]}" "${EXPLORE[@]}" --workers 2 \
+            --output "$OUT/grid" --write-config "$CONF" --no-progress-bar
+    done
+    ;;
+mpe)
+    for env in gt cn pp cl; do
+        $PY -m sb3_adama.experiments run --env "$env" --conf-file "$CONF" --methods "$PAPER_METHODS,$PRACTICE_METHODS" \
+            --seeds 5 $(budget "$env") "${NENVS[@]}" "${EXPLORE[@]}" --output "$OUT/mpe" --no-save-model --no-progress-bar
+    done
+    ;;
+m)
+    for m in 40 50 60 auto; do
+        value=$m
+        [ "$m" = auto ] && value="'auto'"
+        explore=exploration_episodes=2000
+        [ "${FULL:-0}" = 1 ] && explore=exploration_episodes=10000
+        $PY -m sb3_adama.experiments run --env pp --conf-file "$CONF" --methods adama --seeds 5 $(budget pp) \
+            "${NENVS[@]}" --hyperparams "$explore" \
+            "lr_controller_kwargs={'adama': {'l': 0.01, 'm': $value, 'alpha': 0.99, 'epsilon': 0.1}}" \
+            --output "$OUT/m_$m" --no-save-model --no-progress-bar
+    done
+    ;;
+*)
+    sed -n '2,14p' "$0"
+    exit 1
+    ;;
+esac
