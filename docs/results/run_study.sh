@@ -5,6 +5,7 @@
 #
 #   bash docs/results/run_study.sh grid        # Fixed-lr grid search, 4 x 4 pairs, per MPE scenario
 #   bash docs/results/run_study.sh mpe         # the paper's methods and Adam, 5 seeds, 4 scenarios
+#   bash docs/results/run_study.sh tanh        # Adaptive l_a direction, order 1 vs 2, with a smooth (tanh) critic
 #   bash docs/results/run_study.sh m           # predator-prey, m = 40, 50, 60, auto
 #
 # Budgets (CPU, 2 cores): 1e4 episodes per MPE run, exploration annealed over 2e3 episodes (the paper: 1e4),
@@ -19,44 +20,52 @@ GRID_LRS=0.001,0.004,0.007,0.01
 declare -A STEPS=([gt]=100000 [cn]=60000 [pp]=200000 [cl]=100000)
 if [ "${FULL:-0}" = 1 ]; then
     budget() { echo ""; }
-    EXPLORE=()
+    EXPLORE=exploration_episodes=10000
     NENVS=()
 else
     budget() { echo "--timesteps ${STEPS[$1]}"; }
-    EXPLORE=(--hyperparams exploration_episodes=2000)
+    EXPLORE=exploration_episodes=2000
     NENVS=(--n-envs 16)
 fi
-PAPER_METHODS=adama,fixed,adaptive_direction,adaptive_direction_2nd,adaptive_direction_lookahead,adaptive_magnitude,adagrad
+# Order 2 with the paper's ReLU critic is exactly order 1 (its action Hessian is zero): the `tanh` stage runs it
+# with a smooth critic, against order 1 with the same critic.
+PAPER_METHODS=adama,fixed,adaptive_direction,adaptive_direction_lookahead,adaptive_magnitude,adagrad
 PRACTICE_METHODS=adam,adama_adam
 
 case "${1:-}" in
 grid)
     for env in gt cn pp cl; do
         $PY -m sb3_adama.experiments grid --env "$env" --conf-file "$CONF" --critic-lrs "$GRID_LRS" \
-            --actor-lr-norms "$GRID_LRS" $(budget "$env") "${NENVS[@]}" "${EXPLORE[@]}" --workers 2 \
+            --actor-lr-norms "$GRID_LRS" $(budget "$env") "${NENVS[@]}" --hyperparams "$EXPLORE" --workers 2 \
             --output "$OUT/grid" --write-config "$CONF" --no-progress-bar
     done
     ;;
 mpe)
     for env in gt cn pp cl; do
         $PY -m sb3_adama.experiments run --env "$env" --conf-file "$CONF" --methods "$PAPER_METHODS,$PRACTICE_METHODS" \
-            --seeds 5 $(budget "$env") "${NENVS[@]}" "${EXPLORE[@]}" --output "$OUT/mpe" --no-save-model --no-progress-bar
+            --seeds 5 $(budget "$env") "${NENVS[@]}" --hyperparams "$EXPLORE" --output "$OUT/mpe" --no-save-model --no-progress-bar
+    done
+    ;;
+tanh)
+    for env in gt cn pp cl; do
+        $PY -m sb3_adama.experiments run --env "$env" --conf-file "$CONF" \
+            --methods adaptive_direction,adaptive_direction_2nd --seeds 5 $(budget "$env") "${NENVS[@]}" \
+            --hyperparams "$EXPLORE" "policy_kwargs=dict(net_arch=[64, 64], activation_fn=nn.Tanh, optimizer_class=th.optim.SGD)" \
+            --output "$OUT/tanh" --no-save-model --no-progress-bar
     done
     ;;
 m)
     for m in 40 50 60 auto; do
         value=$m
         [ "$m" = auto ] && value="'auto'"
-        explore=exploration_episodes=2000
-        [ "${FULL:-0}" = 1 ] && explore=exploration_episodes=10000
         $PY -m sb3_adama.experiments run --env pp --conf-file "$CONF" --methods adama --seeds 5 $(budget pp) \
-            "${NENVS[@]}" --hyperparams "$explore" \
+            "${NENVS[@]}" --hyperparams "$EXPLORE" \
             "lr_controller_kwargs={'adama': {'l': 0.01, 'm': $value, 'alpha': 0.99, 'epsilon': 0.1}}" \
             --output "$OUT/m_$m" --no-save-model --no-progress-bar
     done
     ;;
 *)
-    sed -n '2,14p' "$0"
+    sed -n '2,15p' "$0"
     exit 1
     ;;
 esac
