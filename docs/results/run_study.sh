@@ -7,6 +7,8 @@
 #   bash docs/results/run_study.sh mpe         # the paper's methods and Adam, 5 seeds, 4 scenarios
 #   bash docs/results/run_study.sh tanh        # Adaptive l_a direction, order 1 vs 2, with a smooth (tanh) critic
 #   bash docs/results/run_study.sh m           # predator-prey, m = 40, 50, 60, auto
+#   bash docs/results/run_study.sh save        # copy what resumes the study (all but tb/ and models) to docs/results/raw
+#   bash docs/results/run_study.sh restore     # on a new machine: put docs/results/raw back under runs/study
 #
 # Budgets (CPU, 2 cores): 1e4 episodes per MPE run, exploration annealed over 2e3 episodes (the paper: 1e4),
 # 16 env copies stepped together (16 episodes, then 16 gradient steps). Pass FULL=1 for the configs' own
@@ -64,8 +66,23 @@ m)
             --output "$OUT/m_$m" --no-save-model --no-progress-bar
     done
     ;;
+save)
+    # Small files only (configs, evaluations, done markers, trials); the Optuna database through SQLite's
+    # backup, which is consistent even while a grid worker writes to it.
+    mkdir -p docs/results/raw
+    tar -C "$OUT" --exclude=tb --exclude=model.zip --exclude='*.db' -cf - . | tar -C docs/results/raw -xf -
+    find "$OUT" -name '*.db' | while read -r db; do
+        target="docs/results/raw/${db#"$OUT"/}"
+        mkdir -p "$(dirname "$target")"
+        $PY -c "import sqlite3, sys; sqlite3.connect(sys.argv[1]).backup(sqlite3.connect(sys.argv[2]))" "$db" "$target"
+    done
+    ;;
+restore)
+    mkdir -p "$OUT"
+    tar -C docs/results/raw -cf - . | tar -C "$OUT" --skip-old-files -xf -
+    ;;
 *)
-    sed -n '2,15p' "$0"
+    sed -n '2,17p' "$0"
     exit 1
     ;;
 esac
