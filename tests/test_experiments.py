@@ -133,3 +133,12 @@ def test_bad_input_names_the_fix(tmp_path, capsys):
         main(["run", "--env", "gt", "--conf-file", str(tmp_path / "missing.yml"), "--output", str(tmp_path)])
     assert "not found" in capsys.readouterr().err
     assert os.listdir(tmp_path) == []
+
+
+def test_a_pettingzoo_module_is_an_env_for_the_runner():
+    from sb3_adama.experiments.config import resolve_env_id
+
+    assert resolve_env_id("mpe2.simple_spread_v3") == "mpe2.simple_spread_v3"
+    assert resolve_env_id("gt") == "sb3_adama/GoingTogether-v0"
+    with pytest.raises(ValueError, match="PettingZoo module"):
+        resolve_env_id("mpe2.no_such_module")

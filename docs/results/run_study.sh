@@ -7,6 +7,7 @@
 #   bash docs/results/run_study.sh mpe         # the paper's methods and Adam, 5 seeds, 4 scenarios
 #   bash docs/results/run_study.sh tanh        # Adaptive l_a direction, order 1 vs 2, with a smooth (tanh) critic
 #   bash docs/results/run_study.sh m           # predator-prey, m = 40, 50, 60, auto
+#   bash docs/results/run_study.sh spread      # mpe2 simple_spread_v3 (N=3, 25 steps), 400k frames, 5 seeds
 #   bash docs/results/run_study.sh save        # copy what resumes the study (all but tb/ and models) to docs/results/raw
 #   bash docs/results/run_study.sh restore     # on a new machine: put docs/results/raw back under runs/study
 #
@@ -66,6 +67,12 @@ m)
             --output "$OUT/m_$m" --no-save-model --no-progress-bar
     done
     ;;
+spread)
+    # 400k frames whatever FULL says: the budget of the peer's published result.
+    $PY -m sb3_adama.experiments run --env mpe2.simple_spread_v3 --conf-file "$CONF" --methods adama,adama_adam,adam \
+        --seeds 5 --timesteps 400000 "${NENVS[@]}" --hyperparams "$EXPLORE" --output "$OUT/spread" \
+        --no-save-model --no-progress-bar
+    ;;
 save)
     # Small files only (configs, evaluations, done markers, trials); the Optuna database through SQLite's
     # backup, which is consistent even while a grid worker writes to it.
@@ -82,7 +89,7 @@ restore)
     tar -C docs/results/raw -cf - . | tar -C "$OUT" --skip-old-files -xf -
     ;;
 *)
-    sed -n '2,17p' "$0"
+    awk 'NR > 1 && /^#/ {print} /^set /{exit}' "$0"
     exit 1
     ;;
 esac

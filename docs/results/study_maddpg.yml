@@ -170,3 +170,27 @@ sb3_adama/Ant-4x2-v0:
     fixed: &ant-fixed {critic_lr: 1.0e-3, actor_lr_norm: 2.0e-3}
     adaptive_direction: {<<: *ant-fixed, alpha: 0.99}
   callback: sb3_adama.common.callbacks.LearningRateLogger
+
+# Not in the paper: the bridge to a peer's published setting (issue 7). mpe2's simple_spread_v3 with N = 3,
+# 25-step episodes and continuous actions (BenchMARL's MADDPG task); the team reward is the mean of the agents'
+# rewards, i.e. the mean per-agent return. Settings as the MPE entries above (Table 1's shared values).
+mpe2.simple_spread_v3:
+  n_timesteps: 400000  # 1.6e4 episodes of 25 steps (BenchMARL's 400k frames)
+  policy: MlpPolicy
+  env_kwargs: {N: 3, max_cycles: 25, continuous_actions: true}
+  gamma: 0.95
+  buffer_size: 1000000
+  batch_size: 1024
+  learning_starts: 1024
+  train_freq: [1, episode]
+  gradient_steps: 1
+  tau: 1.0
+  target_update_interval: 20
+  exploration_initial_eps: 1.0
+  exploration_final_eps: 0.1
+  exploration_episodes: 10000
+  policy_kwargs: "dict(net_arch=[64, 64], activation_fn=nn.ReLU, optimizer_class=th.optim.SGD)"
+  lr_controller: adama
+  lr_controller_kwargs:
+    adama: {l: 1.0e-2, m: auto, alpha: 0.99, epsilon: 0.1}
+    fixed: {critic_lr: 1.0e-2, actor_lr_norm: 1.0e-2}

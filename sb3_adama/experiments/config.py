@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import importlib
+import importlib.util
 import math
 import pathlib
 import re
@@ -64,8 +66,9 @@ def default_config(algo: str) -> pathlib.Path:
 def resolve_env_id(name: str) -> str:
     """
     :param name: a registered Gymnasium id, or an MPE scenario by any of its names (``"gt"``, ``"going_together"``,
-        ``"GoingTogether-v0"``), or a package id without its namespace (``"Ant-4x2-v0"``)
-    :return: the registered id, e.g. ``"sb3_adama/GoingTogether-v0"``
+        ``"GoingTogether-v0"``), or a package id without its namespace (``"Ant-4x2-v0"``), or the import path of a
+        PettingZoo module with ``parallel_env`` (``"mpe2.simple_spread_v3"``, trained through JointActionWrapper)
+    :return: the registered id, e.g. ``"sb3_adama/GoingTogether-v0"``, or the module path
     """
     import sb3_adama  # noqa: F401  (registers the package's ids)
     from sb3_adama.envs.mpe import SCENARIOS, scenario_name
@@ -77,9 +80,18 @@ def resolve_env_id(name: str) -> str:
     for candidate in (name, f"sb3_adama/{name}"):
         if candidate in gym.registry:
             return candidate
+    # A PettingZoo module with parallel_env (e.g. mpe2.simple_spread_v3), wrapped in JointActionWrapper.
+    if "." in name and importlib.util.find_spec(name.split(".")[0]) is not None:
+        try:
+            module = importlib.import_module(name)
+        except ImportError:
+            module = None
+        if module is not None and hasattr(module, "parallel_env"):
+            return name
     raise ValueError(
         f"Unknown env {name!r}: give a registered Gymnasium id (sb3_adama/GoingTogether-v0, sb3_adama/Ant-4x2-v0, "
-        f"...) or an MPE scenario's short name (gt, cn, pp, cl)."
+        f"...), an MPE scenario's short name (gt, cn, pp, cl) or a PettingZoo module with parallel_env "
+        f"(mpe2.simple_spread_v3)."
     )
 
 
