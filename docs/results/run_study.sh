@@ -8,6 +8,7 @@
 #   bash docs/results/run_study.sh tanh        # Adaptive l_a direction, order 1 vs 2, with a smooth (tanh) critic
 #   bash docs/results/run_study.sh m           # predator-prey, m = 40, 50, 60, auto
 #   bash docs/results/run_study.sh spread      # mpe2 simple_spread_v3 (N=3, 25 steps), 400k frames, 5 seeds
+#   bash docs/results/run_study.sh mujoco      # HalfCheetah 2x3 and Ant 4x2: MADDPG and DOP x AdaMa, SGD, RMSprop
 #   bash docs/results/run_study.sh save        # copy what resumes the study (all but tb/ and models) to docs/results/raw
 #   bash docs/results/run_study.sh restore     # on a new machine: put docs/results/raw back under runs/study
 #
@@ -72,6 +73,17 @@ spread)
     $PY -m sb3_adama.experiments run --env mpe2.simple_spread_v3 --conf-file "$CONF" --methods adama,adama_adam,adam \
         --seeds 5 --timesteps 400000 "${NENVS[@]}" --hyperparams "$EXPLORE" --output "$OUT/spread" \
         --no-save-model --no-progress-bar
+    ;;
+mujoco)
+    # Table 2's settings (zoo_configs/); 3e5 env steps per run (the configs: 2e6), 4 copies stepped together.
+    mujoco_steps=300000
+    [ "${FULL:-0}" = 1 ] && mujoco_steps=2000000
+    for algo in maddpg dop; do
+        for env in sb3_adama/HalfCheetah-2x3-v0 sb3_adama/Ant-4x2-v0; do
+            $PY -m sb3_adama.experiments run --algo "$algo" --env "$env" --methods adama,sgd,rmsprop --seeds 3 \
+                --timesteps "$mujoco_steps" --n-envs 4 --output "$OUT/mujoco" --no-save-model --no-progress-bar
+        done
+    done
     ;;
 save)
     # Small files only (configs, evaluations, done markers, trials); the Optuna database through SQLite's
