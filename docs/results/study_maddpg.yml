@@ -42,7 +42,7 @@ sb3_adama/GoingTogether-v0:
   lr_controller_kwargs:
     adama: &gt-adama {l: 1.0e-2, m: auto, alpha: 0.99, epsilon: 0.1}
     adaptive_magnitude: *gt-adama
-    fixed: &gt-fixed {critic_lr: 8.0e-3, actor_lr_norm: 3.0e-3}  # Table 1's grid search
+    fixed: &gt-fixed {critic_lr: 0.01, actor_lr_norm: 0.01}  # grid search maddpg-sb3_adama-GoingTogether-v0-fixed-grid: score -13.65 over 16 pairs
     adaptive_direction: {<<: *gt-fixed, alpha: 0.99}
   callback: sb3_adama.common.callbacks.LearningRateLogger
 
