@@ -67,7 +67,7 @@ sb3_adama/CooperativeNavigation-v0:
   lr_controller_kwargs:
     adama: &cn-adama {l: 1.0e-2, m: auto, alpha: 0.99, epsilon: 0.1}
     adaptive_magnitude: *cn-adama
-    fixed: &cn-fixed {critic_lr: 9.0e-3, actor_lr_norm: 2.0e-3}  # Table 1's grid search
+    fixed: &cn-fixed {critic_lr: 0.01, actor_lr_norm: 0.01}  # grid search maddpg-sb3_adama-CooperativeNavigation-v0-fixed-grid: score -7.055 over 16 pairs
     adaptive_direction: {<<: *cn-fixed, alpha: 0.99}
   callback: sb3_adama.common.callbacks.LearningRateLogger
 
