@@ -92,7 +92,7 @@ sb3_adama/PredatorPrey-v0:
   lr_controller_kwargs:
     adama: &pp-adama {l: 1.0e-2, m: auto, alpha: 0.99, epsilon: 0.1}
     adaptive_magnitude: *pp-adama
-    fixed: &pp-fixed {critic_lr: 7.0e-3, actor_lr_norm: 2.0e-3}  # Table 1's grid search
+    fixed: &pp-fixed {critic_lr: 0.004, actor_lr_norm: 0.007}  # grid search maddpg-sb3_adama-PredatorPrey-v0-fixed-grid: score 2.5 over 16 pairs
     adaptive_direction: {<<: *pp-fixed, alpha: 0.99}
   callback: sb3_adama.common.callbacks.LearningRateLogger
 
