@@ -117,7 +117,7 @@ sb3_adama/Clustering-v0:
   lr_controller_kwargs:
     adama: &cl-adama {l: 1.0e-2, m: auto, alpha: 0.99, epsilon: 0.1}
     adaptive_magnitude: *cl-adama
-    fixed: &cl-fixed {critic_lr: 8.0e-3, actor_lr_norm: 1.0e-3}  # Table 1's grid search
+    fixed: &cl-fixed {critic_lr: 0.001, actor_lr_norm: 0.007}  # grid search maddpg-sb3_adama-Clustering-v0-fixed-grid: score -24.26 over 16 pairs
     adaptive_direction: {<<: *cl-fixed, alpha: 0.99}
   callback: sb3_adama.common.callbacks.LearningRateLogger
 
