@@ -385,10 +385,6 @@ def test_registration():
     register_mpe_envs()  # idempotent
     for name, (_, _, env_id, _) in SCENARIOS.items():
         assert gym.spec(env_id).entry_point == f"sb3_adama.envs.mpe.registration:make_{name}"
-    try:
-        import sb3_adama.envs.wrappers  # noqa: F401
-    except ImportError:
-        pytest.skip("JointActionWrapper is not in the tree yet")
     for name, (_, _, env_id, _) in SCENARIOS.items():
         env = gym.make(env_id, horizon=3)
         vec_env = make_vec_env(name, 1, horizon=3)

@@ -21,7 +21,6 @@ from sb3_adama.zoo import convert_lr_controller_params, main, sample_lr_controll
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 CONFIGS = {"maddpg": ROOT / "zoo_configs" / "maddpg.yml", "dop": ROOT / "zoo_configs" / "dop.yml"}
 ENTRIES = [(algo, env_id) for algo, path in CONFIGS.items() for env_id in yaml.safe_load(path.read_text())]
-MUJOCO = ("sb3_adama/HalfCheetah-2x3-v0", "sb3_adama/Ant-4x2-v0")
 
 # Table 1: horizon, gamma, buffer size, l_c and ||l_a|| of Fixed lr's grid search, m.
 TABLE_1 = {
@@ -53,8 +52,6 @@ def build_with_rl_zoo(algo, env_id, tmp_path, **overrides):
 
 @pytest.mark.parametrize(("algo", "env_id"), ENTRIES)
 def test_every_config_entry_builds_a_model(algo, env_id, tmp_path):
-    if env_id in MUJOCO:
-        pytest.importorskip("gymnasium_robotics")
     model = build_with_rl_zoo(algo, env_id, tmp_path)
     assert type(model) is {"maddpg": MADDPG, "dop": DOP}[algo]
     controller = model.lr_controller
