@@ -484,7 +484,7 @@ class MADDPG(OffPolicyAlgorithm):
             descent_grads.append(list(flat[start : start + len(params)]))
             start += len(params)
 
-        critic_contribution = actor_contributions = None
+        critic_contribution = None
         # Plain SGD's direction is the gradient itself: no need to ask the optimizer (the paper's setting).
         use_optimizer = controller.direction == "optimizer" and not self._plain_sgd
         if need_c:
