@@ -1,4 +1,4 @@
-"""``python -m sb3_adama.experiments {run,grid,methods} --help``: the paper's comparisons and Fixed-lr grid search."""
+"""``python -m sb3_adama.experiments {run,grid,table,methods} --help``: the paper's comparisons and Fixed-lr grid search."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ from sb3_adama.experiments.methods import FIGURE_3, FIGURE_9, METHODS, parse_met
 DESCRIPTION = """\
 Rerun the comparisons of Jiang & Lu, "Adaptive Learning Rates for Multi-Agent Reinforcement Learning" (AAMAS 2023)
 from the rl-zoo configs in zoo_configs/: `run` trains methods x seeds, `grid` is the Fixed-lr grid search on Optuna,
-`methods` lists the methods. Figures: python -m sb3_adama.plot --help."""
+`table` prints the final returns of finished runs, `methods` lists the methods. Figures: python -m sb3_adama.plot --help."""
 
 
 def _common(parser: argparse.ArgumentParser) -> None:
@@ -45,7 +45,7 @@ def _common(parser: argparse.ArgumentParser) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python -m sb3_adama.experiments", description=DESCRIPTION)
-    commands = parser.add_subparsers(dest="command", required=True, metavar="{run,grid,methods}")
+    commands = parser.add_subparsers(dest="command", required=True, metavar="{run,grid,table,methods}")
 
     run = commands.add_parser(
         "run",
@@ -142,6 +142,19 @@ def build_parser() -> argparse.ArgumentParser:
         "--write-config", metavar="YAML", help="once the grid is done, write the best pair into this config's entry"
     )
     _common(grid)
+
+    table = commands.add_parser(
+        "table",
+        help="print the final returns of finished runs as a Markdown table",
+        description="Print, from the summary.csv of one or more `run` outputs, the final mean return of every "
+        "method in every env over its seeds, ± the standard error of that mean, the best of each env in bold; "
+        "with --budget, each env's budget of one run and the wall time on this machine instead.",
+    )
+    table.add_argument("inputs", nargs="+", metavar="INPUT", help="`run` OUTPUT folders or their summary.csv files")
+    table.add_argument("--env", action="append", help="only these envs, in this order (ids or MPE short names)")
+    table.add_argument("--methods", help="only these comma-separated methods, in this order")
+    table.add_argument("--digits", type=int, default=2, help="decimals printed (default: %(default)s)")
+    table.add_argument("--budget", action="store_true", help="print the budget table instead")
 
     commands.add_parser("methods", help="list the methods", description="List the methods `run` knows.")
     return parser
@@ -266,6 +279,16 @@ def _grid(args: argparse.Namespace) -> int:
     return 0 if status.finished else 1
 
 
+def _table(args: argparse.Namespace) -> int:
+    from sb3_adama.experiments.tables import budget_table, load_cells, returns_table
+
+    envs = _envs(args.env) if args.env else None
+    methods = [method.name for method in parse_methods(args.methods)] if args.methods else None
+    cells = load_cells(args.inputs)
+    print(budget_table(cells, envs, methods) if args.budget else returns_table(cells, envs, methods, args.digits))
+    return 0
+
+
 def _methods() -> int:
     for method in METHODS.values():
         print(f"{method.name:30s} {method.label}: {method.description}")
@@ -278,6 +301,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.command == "methods":
             return _methods()
+        if args.command == "table":
+            return _table(args)
         if args.algo and args.conf_file is None:
             args.conf_file = str(default_config(args.algo))
         return _run(args) if args.command == "run" else _grid(args)

@@ -1,0 +1,180 @@
+"""
+Tables of finished runs, from the ``summary.csv`` that ``python -m sb3_adama.experiments run`` writes: the final
+return of every method in every env (mean over seeds ± its standard error), and each run's budget.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import math
+import pathlib
+from collections.abc import Sequence
+
+import numpy as np
+
+
+@dataclasses.dataclass(frozen=True)
+class Cell:
+    """The finished runs of one method in one env."""
+
+    algo: str
+    env: str
+    method: str
+    returns: tuple[float, ...]
+    timesteps: tuple[int, ...]
+    episodes: tuple[int, ...]
+    n_updates: tuple[int, ...]
+    wall_times: tuple[float, ...]
+
+    @property
+    def n(self) -> int:
+        return len(self.returns)
+
+    @property
+    def mean(self) -> float:
+        return float(np.mean(self.returns))
+
+    @property
+    def standard_error(self) -> float:
+        """The standard error of the mean over seeds (sample std with ddof=1 over sqrt(n)); NaN for one seed."""
+        if self.n < 2:
+            return math.nan
+        return float(np.std(self.returns, ddof=1) / math.sqrt(self.n))
+
+
+def _summary_path(path: str | pathlib.Path) -> pathlib.Path:
+    path = pathlib.Path(path)
+    if path.is_dir():
+        path = path / "summary.csv"
+    if not path.is_file():
+        raise ValueError(
+            f"{str(path)!r} does not exist: pass the OUTPUT folder of `python -m sb3_adama.experiments run` "
+            "(it holds summary.csv once a run has finished) or a summary.csv."
+        )
+    return path
+
+
+def load_cells(paths: Sequence[str | pathlib.Path]) -> list[Cell]:
+    """
+    Group the rows of the summaries ``paths`` (``summary.csv`` files or the folders holding them) by algorithm, env
+    and method, in the order they first appear.
+    """
+    groups: dict[tuple[str, str, str], list[dict[str, str]]] = {}
+    for path in paths:
+        with _summary_path(path).open(newline="") as file:
+            for row in csv.DictReader(file):
+                groups.setdefault((row["algo"], row["env"], row["method"]), []).append(row)
+    return [
+        Cell(
+            algo,
+            env,
+            method,
+            tuple(float(row["final_mean_return"]) for row in rows),
+            tuple(int(row["timesteps"]) for row in rows),
+            tuple(int(row["episodes"]) for row in rows),
+            tuple(int(row["n_updates"]) for row in rows),
+            tuple(float(row["wall_time_s"]) for row in rows),
+        )
+        for (algo, env, method), rows in groups.items()
+    ]
+
+
+def _select(cells: list[Cell], envs: Sequence[str] | None, methods: Sequence[str] | None) -> list[Cell]:
+    return [cell for cell in cells if (not envs or cell.env in envs) and (not methods or cell.method in methods)]
+
+
+def _order(values: list[str], wanted: Sequence[str] | None) -> list[str]:
+    present = list(dict.fromkeys(values))
+    return [value for value in wanted if value in present] if wanted else present
+
+
+def returns_table(
+    cells: list[Cell],
+    envs: Sequence[str] | None = None,
+    methods: Sequence[str] | None = None,
+    digits: int = 2,
+) -> str:
+    """
+    A Markdown table, one row per (algorithm and) method and one column per env, of the final mean return over
+    seeds ± its standard error, with the number of seeds where they differ; the best mean of each column in bold.
+
+    :param cells: from :func:`load_cells`
+    :param envs: these envs in this order (default: all, in order of appearance)
+    :param methods: these methods in this order (default: all)
+    :param digits: decimals printed
+    """
+    from sb3_adama.experiments.config import env_label
+    from sb3_adama.experiments.methods import METHODS
+
+    cells = _select(cells, envs, methods)
+    if not cells:
+        raise ValueError("No finished run matches the envs and methods asked for.")
+    env_order = _order([cell.env for cell in cells], envs)
+    algos = list(dict.fromkeys(cell.algo for cell in cells))
+    rows = [(algo, method) for algo in algos for method in _order([c.method for c in cells if c.algo == algo], methods)]
+    by_key = {(cell.algo, cell.method, cell.env): cell for cell in cells}
+    best = {
+        env: max(cell.mean for cell in cells if cell.env == env) for env in env_order
+    }  # fmt: skip
+    seeds = {cell.n for cell in cells}
+    lines = [
+        "| method | " + " | ".join(env_label(env) for env in env_order) + " |",
+        "|---|" + "---:|" * len(env_order),
+    ]
+    for algo, method in rows:
+        label = METHODS[method].label if method in METHODS else method
+        if len(algos) > 1:
+            label = f"{algo.upper()} {label}"
+        label = label.replace("|", "\\|")  # a table's column separator otherwise
+        entries = []
+        for env in env_order:
+            cell = by_key.get((algo, method, env))
+            if cell is None:
+                entries.append("")
+                continue
+            text = f"{cell.mean:.{digits}f}"
+            if cell.mean == best[env]:
+                text = f"**{text}**"
+            if cell.n > 1:
+                text += f" ± {cell.standard_error:.{digits}f}"
+            if len(seeds) > 1:
+                text += f" (n={cell.n})"
+            entries.append(text)
+        lines.append(f"| {label} | " + " | ".join(entries) + " |")
+    return "\n".join(lines)
+
+
+def budget_table(cells: list[Cell], envs: Sequence[str] | None = None, methods: Sequence[str] | None = None) -> str:
+    """
+    A Markdown table, one row per (algorithm and) env: runs, env steps, episodes and gradient steps of one run,
+    and the mean and total wall time of the runs on this machine.
+    """
+    from sb3_adama.experiments.config import env_label
+
+    cells = _select(cells, envs, methods)
+    if not cells:
+        raise ValueError("No finished run matches the envs and methods asked for.")
+    lines = [
+        (
+            "| algo | env | runs | env steps / run | episodes / run | gradient steps / run | wall time / run (mean) "
+            "| wall time (all runs) |"
+        ),
+        "|---|---|---:|---:|---:|---:|---:|---:|",
+    ]
+    keys = list(dict.fromkeys((cell.algo, cell.env) for cell in cells))
+    for algo, env in keys:
+        group = [cell for cell in cells if (cell.algo, cell.env) == (algo, env)]
+        runs = sum(cell.n for cell in group)
+        walls = [wall for cell in group for wall in cell.wall_times]
+
+        def span(values: list[int]) -> str:
+            low, high = min(values), max(values)
+            return f"{low:,}" if low == high else f"{low:,}–{high:,}"
+
+        lines.append(
+            f"| {algo} | {env_label(env)} | {runs} | {span([t for c in group for t in c.timesteps])} "
+            f"| {span([e for c in group for e in c.episodes])} | {span([u for c in group for u in c.n_updates])} "
+            f"| {np.mean(walls):.0f} s | {sum(walls) / 3600:.2f} h |"
+        )
+    return "\n".join(lines)

@@ -1,0 +1,80 @@
+"""`python -m sb3_adama.experiments table`: the final returns and budgets of finished runs, as Markdown."""
+
+import csv
+import math
+
+import pytest
+
+from sb3_adama.experiments.__main__ import main
+from sb3_adama.experiments.runner import SUMMARY_FIELDS
+from sb3_adama.experiments.tables import budget_table, load_cells, returns_table
+
+GT, CN = "sb3_adama/GoingTogether-v0", "sb3_adama/CooperativeNavigation-v0"
+
+
+def write_summary(path, runs):
+    """runs: (env, method, seed, final return, wall time)."""
+    with open(path, "w", newline="") as file:
+        writer = csv.DictWriter(file, fieldnames=SUMMARY_FIELDS)
+        writer.writeheader()
+        for env, method, seed, final, wall in runs:
+            writer.writerow(dict(
+                algo="maddpg", env=env, method=method, seed=seed, timesteps=1000, episodes=40, n_updates=30,
+                final_mean_return=final, final_std_return=1.0, best_mean_return=final, wall_time_s=wall,
+            ))  # fmt: skip
+
+
+@pytest.fixture
+def summary(tmp_path):
+    write_summary(tmp_path / "summary.csv", [
+        (GT, "adama", 0, -10.0, 10.0), (GT, "adama", 1, -12.0, 30.0), (GT, "adama", 2, -14.0, 20.0),
+        (GT, "fixed", 0, -11.0, 10.0), (GT, "fixed", 1, -11.0, 10.0),
+        (CN, "adama", 0, -7.0, 60.0), (CN, "adaptive_magnitude", 0, -6.0, 60.0),
+    ])  # fmt: skip
+    return tmp_path
+
+
+def rows(table):
+    return {line.split(" | ")[0].removeprefix("| "): line.split(" | ")[1:] for line in table.splitlines()[2:]}
+
+
+def test_mean_and_standard_error_over_seeds(summary):
+    cells = {(cell.env, cell.method): cell for cell in load_cells([summary])}
+    adama = cells[GT, "adama"]
+    assert adama.n == 3 and adama.mean == pytest.approx(-12.0)
+    assert adama.standard_error == pytest.approx(2.0 / math.sqrt(3))  # sample std 2 over sqrt(3)
+    assert math.isnan(cells[CN, "adama"].standard_error)  # one seed: no error bar
+
+
+def test_returns_table_orders_marks_the_best_and_leaves_missing_runs_blank(summary):
+    table = returns_table(load_cells([summary]), envs=[GT, CN], methods=["fixed", "adama", "adaptive_magnitude"])
+    lines = table.splitlines()
+    assert lines[0] == "| method | GT | CN |"
+    assert [line.split(" | ")[0] for line in lines[2:]] == ["| Fixed lr", "| AdaMa", r"| Adaptive l_c and \|\|l_a\|\|"]
+    by_method = rows(table)
+    assert by_method["Fixed lr"][0].startswith("**-11.00** ± 0.00")
+    assert by_method["AdaMa"][0].startswith("-12.00 ± 1.15 (n=3)")
+    assert by_method["Fixed lr"][1].strip(" |") == ""  # not run in CN
+    assert by_method[r"Adaptive l_c and \|\|l_a\|\|"][1].startswith("**-6.00**")
+    # Every row has one cell per column, escaped pipes aside.
+    assert all(line.replace(r"\|", "").count("|") == 4 for line in lines)
+
+
+def test_budget_table(summary):
+    table = budget_table(load_cells([summary]), envs=[GT])
+    assert table.splitlines()[2] == "| maddpg | GT | 5 | 1,000 | 40 | 30 | 16 s | 0.02 h |"
+
+
+def test_cli_prints_both_tables_and_names_the_fix_for_a_wrong_input(summary, tmp_path, capsys):
+    assert main(["table", str(summary), "--env", "gt", "--methods", "adama"]) == 0
+    out = capsys.readouterr().out
+    assert out.splitlines()[0] == "| method | GT |" and "AdaMa" in out and "Fixed" not in out
+    assert main(["table", str(summary / "summary.csv"), "--budget"]) == 0
+    assert "wall time" in capsys.readouterr().out
+    with pytest.raises(SystemExit) as error:
+        main(["table", str(tmp_path / "nothing")])
+    assert error.value.code == 2
+    assert "OUTPUT folder of `python -m sb3_adama.experiments run`" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["table", str(summary), "--methods", "adama", "--env", "pp"])
+    assert "No finished run matches" in capsys.readouterr().err
