@@ -211,29 +211,37 @@ def _x_axis(run_dir: pathlib.Path, steps: np.ndarray, x: str) -> np.ndarray:
 
 
 def _select(
-    input_dir: str | pathlib.Path,
+    inputs: Sequence[str | pathlib.Path],
+    labels: Sequence[str] | None,
     controllers: Sequence[str],
     algo: str | None,
     envs: Sequence[str] | None,
     methods: Sequence[str] | None,
     seed: int,
 ) -> dict[tuple[str, str], list[tuple[pathlib.Path, dict[str, Any]]]]:
-    """Run folders of seed ``seed`` whose controller is one of ``controllers``, grouped by (algo, env)."""
+    """
+    Run folders of seed ``seed`` whose controller is one of ``controllers``, grouped by (algo, env); with
+    ``labels``, each input's label replaces its runs' method name.
+    """
     groups: dict[tuple[str, str], list[tuple[pathlib.Path, dict[str, Any]]]] = defaultdict(list)
-    for run_dir, settings in run_folders(input_dir):
-        if settings["seed"] != seed or settings["model_kwargs"].get("lr_controller") not in controllers:
-            continue
-        if (algo and settings["algo"] != algo) or (envs and settings["env"] not in envs):
-            continue
-        if methods and settings["method"] not in methods:
-            continue
-        groups[(settings["algo"], settings["env"])].append((run_dir, settings))
+    for index, input_dir in enumerate(inputs):
+        for run_dir, settings in run_folders(input_dir):
+            if settings["seed"] != seed or settings["model_kwargs"].get("lr_controller") not in controllers:
+                continue
+            if (algo and settings["algo"] != algo) or (envs and settings["env"] not in envs):
+                continue
+            if methods and settings["method"] not in methods:
+                continue
+            if labels:
+                settings = {**settings, "method": labels[index]}
+            groups[(settings["algo"], settings["env"])].append((run_dir, settings))
     return groups
 
 
 def _tensorboard_figures(
     kind: str,
-    input_dir: str | pathlib.Path,
+    inputs: Sequence[str | pathlib.Path],
+    labels: Sequence[str] | None,
     output: str | pathlib.Path,
     formats: Sequence[str],
     x: str,
@@ -251,7 +259,7 @@ def _tensorboard_figures(
     prefixes = {"actor-rates": ["lr/actor_direction/"], "rates": ["lr/critic", "lr/actor_norm"]}.get(
         kind, ["adama/critic_contribution", "adama/m"]
     )
-    groups = _select(input_dir, controllers, algo, envs, methods, seed)
+    groups = _select(inputs, labels, controllers, algo, envs, methods, seed)
     paths: list[pathlib.Path] = []
     for (group_algo, env), runs in tqdm(groups.items(), desc=kind, unit="env", file=sys.stderr):
         figure, axes = _grid(len(runs))
@@ -291,7 +299,7 @@ def _tensorboard_figures(
 
 def make_figures(
     kinds: Sequence[str],
-    input_dir: str | pathlib.Path,
+    input_dir: str | pathlib.Path | Sequence[str | pathlib.Path],
     output: str | pathlib.Path,
     formats: Sequence[str] = ("png", "pdf"),
     x: str = "episodes",
@@ -301,12 +309,13 @@ def make_figures(
     seed: int = 0,
     points: int = 1000,
     m_values: Sequence[float] = (),
+    labels: Sequence[str] | None = None,
 ) -> list[pathlib.Path]:
     """
     Write the figures ``kinds`` (see :data:`KINDS`) from the experiment logs in ``input_dir`` to ``output``.
 
     :param kinds: which figures
-    :param input_dir: an ``experiments run`` output folder
+    :param input_dir: an ``experiments run`` output folder, or several
     :param output: where the figures go
     :param formats: file formats, e.g. ``("png", "pdf")``
     :param x: the x-axis, ``"episodes"`` or ``"timesteps"``
@@ -316,6 +325,8 @@ def make_figures(
     :param seed: the seed of the tensorboard figures
     :param points: at most this many points per tensorboard curve
     :param m_values: extra m values to draw in ``critic-contribution`` (the run's own m is always drawn)
+    :param labels: one name per input folder, which replaces the method names of its runs: to compare runs of
+        one method under other settings (e.g. m = 40 and m = 60), trained into separate folders
     :return: the paths written
     """
     unknown = sorted(set(kinds) - set(KINDS))
@@ -323,22 +334,33 @@ def make_figures(
         raise ValueError(f"Unknown figure kinds {unknown}: choose among {KINDS} (or all).")
     if x not in ("episodes", "timesteps"):
         raise ValueError(f"x must be 'episodes' or 'timesteps', got {x!r}.")
-    if not pathlib.Path(input_dir).is_dir():
-        raise ValueError(f"{str(input_dir)!r} is not a folder: pass --input with the OUTPUT of `experiments run`.")
+    inputs = [input_dir] if isinstance(input_dir, (str, pathlib.Path)) else list(input_dir)
+    if not inputs:
+        raise ValueError("No input folder: pass --input with the OUTPUT of `experiments run`.")
+    for folder in inputs:
+        if not pathlib.Path(folder).is_dir():
+            raise ValueError(f"{str(folder)!r} is not a folder: pass --input with the OUTPUT of `experiments run`.")
+    if labels is not None and len(labels) != len(inputs):
+        raise ValueError(f"{len(labels)} labels for {len(inputs)} inputs: give one label per --input.")
     paths: list[pathlib.Path] = []
     if "curves" in kinds:
-        rows = [
-            row for row in load_results(input_dir)
-            if (not algo or row["algo"] == algo) and (not envs or row["env"] in envs)
-            and (not methods or row["method"] in methods)
-        ]  # fmt: skip
+        rows = []
+        for index, folder in enumerate(inputs):
+            for row in load_results(folder):
+                if (algo and row["algo"] != algo) or (envs and row["env"] not in envs):
+                    continue
+                if methods and row["method"] not in methods:
+                    continue
+                rows.append({**row, "method": labels[index]} if labels else row)
         for group_algo in dict.fromkeys(row["algo"] for row in rows):
-            figure = figure_learning_curves([row for row in rows if row["algo"] == group_algo], x, envs, methods)
+            figure = figure_learning_curves(
+                [row for row in rows if row["algo"] == group_algo], x, envs, labels or methods
+            )
             paths += save(figure, output, f"curves_{group_algo}", formats)
     for kind in kinds:
         if kind != "curves":
             paths += _tensorboard_figures(
-                kind, input_dir, output, formats, x, algo, envs, methods, seed, points, m_values
+                kind, inputs, labels, output, formats, x, algo, envs, methods, seed, points, m_values
             )
     return paths
 
@@ -352,7 +374,14 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("kind", nargs="+", choices=[*KINDS, "all"], help="which figures")
     parser.add_argument(
-        "--input", default="runs/experiments", help="the experiments' output folder (default: %(default)s)"
+        "--input",
+        action="append",
+        help="the experiments' output folder; repeat it to draw runs of several (default: runs/experiments)",
+    )
+    parser.add_argument(
+        "--labels",
+        help="comma-separated names, one per --input, which replace the method names of its runs (to compare one "
+        "method trained with other settings into separate folders)",
     )
     parser.add_argument("--output", default="figures", help="where the figures go (default: %(default)s)")
     parser.add_argument("--formats", default="png,pdf", help="comma-separated file formats (default: %(default)s)")
@@ -392,9 +421,11 @@ def main(argv: list[str] | None = None) -> int:
             raise ValueError(f"--m takes comma-separated numbers, got {args.m!r}.") from None
         if args.points < 2:
             raise ValueError("--points must be >= 2.")
+        labels = [label.strip() for label in args.labels.split(",")] if args.labels else None
         paths = make_figures(
-            kinds, args.input, args.output, formats, args.x, args.algo, envs, methods, args.seed, args.points, m_values
-        )
+            kinds, args.input or ["runs/experiments"], args.output, formats, args.x, args.algo, envs, methods,
+            args.seed, args.points, m_values, labels,
+        )  # fmt: skip
     except ValueError as error:
         parser.exit(2, f"{parser.prog}: error: {error}\n")
     for path in paths:

@@ -68,3 +68,19 @@ def test_filters_and_bad_input(small_log, tmp_path, capsys):
     with pytest.raises(SystemExit):
         main(["curves", "--input", str(tmp_path / "missing")])
     assert "not a folder" in capsys.readouterr().err
+
+
+def test_labels_tell_apart_runs_of_one_method_from_several_folders(small_log, tmp_path, monkeypatch):
+    import sb3_adama.plot as plot
+
+    figures = {}
+    monkeypatch.setattr(plot, "save", lambda figure, output, name, formats: figures.setdefault(name, figure) and [])
+    plot.make_figures(
+        ["curves", "rates"], [small_log, small_log], tmp_path, ("png",), methods=["adama"], labels=["m = 40", "m = 60"]
+    )
+    legend = [text.get_text() for text in figures["curves_maddpg"].axes[0].get_legend().get_texts()]
+    assert legend == ["m = 40 (2)", "m = 60 (2)"]
+    titles = [ax.get_title() for ax in figures[f"rates_maddpg_{GT.replace('/', '-')}_seed0"].axes if ax.has_data()]
+    assert titles == ["m = 40, GT, seed 0", "m = 60, GT, seed 0"]
+    with pytest.raises(ValueError, match="one label per --input"):
+        plot.make_figures(["curves"], [small_log, small_log], tmp_path, labels=["only one"])

@@ -78,3 +78,17 @@ def test_cli_prints_both_tables_and_names_the_fix_for_a_wrong_input(summary, tmp
     with pytest.raises(SystemExit):
         main(["table", str(summary), "--methods", "adama", "--env", "pp"])
     assert "No finished run matches" in capsys.readouterr().err
+
+
+def test_labels_name_the_runs_of_each_input(summary, tmp_path, capsys):
+    other = tmp_path / "other"
+    other.mkdir()
+    write_summary(other / "summary.csv", [(GT, "adama", 0, -20.0, 1.0), (GT, "adama", 1, -22.0, 1.0)])
+    assert main(["table", str(other), str(summary), "--labels", "m = 40,m = auto", "--env", "gt"]) == 0
+    table = rows(capsys.readouterr().out)
+    assert list(table) == ["m = 40", "m = auto"]
+    assert table["m = 40"][0].startswith("-21.00 ± 1.00")
+    assert table["m = auto"][0].startswith("**-11.60** ± 0.68 (n=5)")  # its adama and fixed runs, 5 seeds, together
+    with pytest.raises(SystemExit):
+        main(["table", str(other), "--labels", "a,b"])
+    assert "2 labels for 1 inputs" in capsys.readouterr().err

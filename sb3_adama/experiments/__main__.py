@@ -153,6 +153,10 @@ def build_parser() -> argparse.ArgumentParser:
     table.add_argument("inputs", nargs="+", metavar="INPUT", help="`run` OUTPUT folders or their summary.csv files")
     table.add_argument("--env", action="append", help="only these envs, in this order (ids or MPE short names)")
     table.add_argument("--methods", help="only these comma-separated methods, in this order")
+    table.add_argument(
+        "--labels",
+        help="comma-separated names, one per INPUT, which replace the method names of its runs (rows in that order)",
+    )
     table.add_argument("--digits", type=int, default=2, help="decimals printed (default: %(default)s)")
     table.add_argument("--budget", action="store_true", help="print the budget table instead")
 
@@ -284,7 +288,11 @@ def _table(args: argparse.Namespace) -> int:
 
     envs = _envs(args.env) if args.env else None
     methods = [method.name for method in parse_methods(args.methods)] if args.methods else None
-    cells = load_cells(args.inputs)
+    labels = [label.strip() for label in args.labels.split(",")] if args.labels else None
+    if labels and methods:
+        raise ValueError("--methods and --labels do not go together: with --labels, the labels are the rows.")
+    cells = load_cells(args.inputs, labels)
+    methods = labels or methods
     print(budget_table(cells, envs, methods) if args.budget else returns_table(cells, envs, methods, args.digits))
     return 0
 
