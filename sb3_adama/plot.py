@@ -149,7 +149,8 @@ def figure_learning_curves(
         ax.set_xlabel("episodes" if x == "episodes" else "env steps")
         ax.set_ylabel("mean team return")
         ax.grid(alpha=0.3)
-        ax.legend(fontsize="small", title="method (seeds)", title_fontsize="small")
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize="small", title="method (seeds)", title_fontsize="small")
     return figure
 
 

@@ -9,6 +9,7 @@
 #   bash docs/results/run_study.sh m           # predator-prey, m = 40, 50, 60, auto
 #   bash docs/results/run_study.sh spread      # mpe2 simple_spread_v3 (N=3, 25 steps), 400k frames, 5 seeds
 #   bash docs/results/run_study.sh mujoco      # HalfCheetah 2x3 and Ant 4x2: MADDPG and DOP x AdaMa, SGD, RMSprop
+#   bash docs/results/run_study.sh collect     # the figures and tables of docs/RESULTS.md from the finished runs
 #   bash docs/results/run_study.sh save        # copy what resumes the study (all but tb/ and models) to docs/results/raw
 #   bash docs/results/run_study.sh restore     # on a new machine: put docs/results/raw back under runs/study
 #
@@ -84,6 +85,50 @@ mujoco)
                 --timesteps "$mujoco_steps" --n-envs 4 --output "$OUT/mujoco" --no-save-model --no-progress-bar
         done
     done
+    ;;
+collect)
+    # Figures from the runs' evaluations and tensorboard logs (these need the machine that trained them: tb/ is
+    # not saved), tables from their summary.csv. What is not trained yet is left out.
+    FIG=docs/results/figures
+    TAB=docs/results/tables
+    mkdir -p "$FIG" "$TAB"
+    plot() { $PY -m sb3_adama.plot --formats png "$@" > /dev/null || true; }
+    table() { $PY -m sb3_adama.experiments table "$@" || echo "(no finished run yet)"; }
+    MPE=(--env gt,cn,pp,cl)
+    if [ -f "$OUT/mpe/summary.csv" ]; then
+        plot curves --input "$OUT/mpe" --output "$FIG/paper" --methods "$PAPER_METHODS" "${MPE[@]}"
+        plot curves --input "$OUT/mpe" --output "$FIG/practice" --methods adama,fixed,adam,adama_adam "${MPE[@]}"
+        plot actor-rates --input "$OUT/mpe" --output "$FIG/rates" --methods adama,adaptive_direction "${MPE[@]}"
+        plot rates --input "$OUT/mpe" --output "$FIG/rates" --methods adama,adaptive_magnitude "${MPE[@]}"
+        table "$OUT/mpe" --methods "$PAPER_METHODS" "${MPE[@]}" > "$TAB/paper.md"
+        table "$OUT/mpe" --methods adama,fixed,adam,adama_adam "${MPE[@]}" > "$TAB/practice.md"
+        table "$OUT/mpe" --budget "${MPE[@]}" > "$TAB/mpe_budget.md"
+    fi
+    if [ -f "$OUT/tanh/summary.csv" ]; then
+        plot curves --input "$OUT/tanh" --output "$FIG/tanh" "${MPE[@]}"
+        table "$OUT/tanh" "${MPE[@]}" > "$TAB/tanh.md"
+    fi
+    m_inputs=() m_labels=()
+    for m in 40 50 60 auto; do
+        [ -f "$OUT/m_$m/summary.csv" ] && m_inputs+=("$OUT/m_$m") m_labels+=("m = $m")
+    done
+    if [ ${#m_inputs[@]} -gt 0 ]; then
+        labels=$(IFS=,; echo "${m_labels[*]}")
+        plot curves $(printf -- '--input %s ' "${m_inputs[@]}") --labels "$labels" --output "$FIG/m"
+        plot critic-contribution --input "$OUT/m_auto" --output "$FIG/m" --m 40,50,60
+        table "${m_inputs[@]}" --labels "$labels" > "$TAB/m.md"
+    fi
+    if [ -f "$OUT/spread/summary.csv" ]; then
+        plot curves --input "$OUT/spread" --output "$FIG/spread" --x timesteps
+        table "$OUT/spread" > "$TAB/spread.md"
+        table "$OUT/spread" --budget > "$TAB/spread_budget.md"
+    fi
+    if [ -f "$OUT/mujoco/summary.csv" ]; then
+        plot curves --input "$OUT/mujoco" --output "$FIG/mujoco" --x timesteps
+        plot actor-rates rates --input "$OUT/mujoco" --output "$FIG/mujoco" --methods adama
+        table "$OUT/mujoco" --digits 1 > "$TAB/mujoco.md"
+        table "$OUT/mujoco" --budget > "$TAB/mujoco_budget.md"
+    fi
     ;;
 save)
     # Small files only (configs, evaluations, done markers, trials); the Optuna database through SQLite's
