@@ -76,13 +76,20 @@ spread)
         --no-save-model --no-progress-bar
     ;;
 mujoco)
-    # Table 2's settings (zoo_configs/); 3e5 env steps per run (the configs: 2e6), 4 copies stepped together.
-    mujoco_steps=300000
-    [ "${FULL:-0}" = 1 ] && mujoco_steps=2000000
+    # Table 2's settings (zoo_configs/) but for the budget: 3e5 env steps per run (300 episodes; the configs: 2e6),
+    # 4 copies stepped together, exploration annealed over 150 episodes (the paper: 1e3, half of the configs'
+    # budget) and 10 gradient steps per episode instead of 1 (3e3 updates in all: one per episode would be 300,
+    # too few for any method to leave its initial policy). A gradient step costs ~5 ms, 1e3 env steps ~0.5 s:
+    # the extra updates are cheap. Evaluations: 5 episodes every 3e4 steps (each episode is 1e3 steps).
+    if [ "${FULL:-0}" = 1 ]; then
+        mujoco=(--timesteps 2000000 --eval-freq 100000)
+    else
+        mujoco=(--timesteps 300000 --eval-freq 30000 --hyperparams exploration_episodes=150 gradient_steps=10)
+    fi
     for algo in maddpg dop; do
         for env in sb3_adama/HalfCheetah-2x3-v0 sb3_adama/Ant-4x2-v0; do
             $PY -m sb3_adama.experiments run --algo "$algo" --env "$env" --methods adama,sgd,rmsprop --seeds 3 \
-                --timesteps "$mujoco_steps" --n-envs 4 --output "$OUT/mujoco" --no-save-model --no-progress-bar
+                "${mujoco[@]}" --eval-episodes 5 --n-envs 4 --output "$OUT/mujoco" --no-save-model --no-progress-bar
         done
     done
     ;;
