@@ -76,15 +76,18 @@ spread)
         --no-save-model --no-progress-bar
     ;;
 mujoco)
-    # Table 2's settings (zoo_configs/) but for the budget: 3e5 env steps per run (300 episodes; the configs: 2e6),
-    # 4 copies stepped together, exploration annealed over 150 episodes (the paper: 1e3, half of the configs'
-    # budget) and 10 gradient steps per episode instead of 1 (3e3 updates in all: one per episode would be 300,
-    # too few for any method to leave its initial policy). A gradient step costs ~5 ms, 1e3 env steps ~0.5 s:
-    # the extra updates are cheap. Evaluations: 5 episodes every 3e4 steps (each episode is 1e3 steps).
+    # Table 2's settings (zoo_configs/) but for the budget: 3e5 env steps per run (the configs: 2e6), 4 copies
+    # stepped together, exploration annealed over 150 episodes (the paper: 1e3, half of the configs' budget), and
+    # 10 gradient steps per 1e3 env steps (train_freq 250 steps of the 4 copies) instead of one per episode: 3e3
+    # updates in all, where one per episode would be 300 in HalfCheetah, too few for any method to move from its
+    # initial policy (in Ant, whose episodes end when it falls, one per episode would make their number depend on
+    # the method). A gradient step costs ~5-10 ms and 1e3 env steps ~0.5 s (HalfCheetah) to 1 s (Ant): the extra
+    # updates are cheap. Evaluations: 5 episodes every 3e4 steps.
     if [ "${FULL:-0}" = 1 ]; then
         mujoco=(--timesteps 2000000 --eval-freq 100000)
     else
-        mujoco=(--timesteps 300000 --eval-freq 30000 --hyperparams exploration_episodes=150 gradient_steps=10)
+        mujoco=(--timesteps 300000 --eval-freq 30000 --hyperparams exploration_episodes=150 gradient_steps=10
+                "train_freq=(250, 'step')")
     fi
     for algo in maddpg dop; do
         for env in sb3_adama/HalfCheetah-2x3-v0 sb3_adama/Ant-4x2-v0; do
