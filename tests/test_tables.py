@@ -92,3 +92,25 @@ def test_labels_name_the_runs_of_each_input(summary, tmp_path, capsys):
     with pytest.raises(SystemExit):
         main(["table", str(other), "--labels", "a,b"])
     assert "2 labels for 1 inputs" in capsys.readouterr().err
+
+
+def test_grid_table_is_critic_rate_by_actor_rate_norm(tmp_path, capsys):
+    grid = tmp_path / "grid"
+    grid.mkdir()
+    trials = [(0, "COMPLETE", 0.01, 0.001, -3.0), (1, "COMPLETE", 0.001, 0.001, -1.0),
+              (2, "COMPLETE", 0.001, 0.01, -2.0), (3, "RUNNING", 0.01, 0.01, "")]  # fmt: skip
+    with open(grid / "trials.csv", "w", newline="") as file:
+        writer = csv.writer(file)
+        writer.writerow(["number", "state", "critic_lr", "actor_lr_norm", "score", "timesteps", "episodes",
+                         "wall_time_s"])  # fmt: skip
+        writer.writerows([(*trial, 100, 10, 1.0) for trial in trials])
+    assert main(["table", "--grid", str(grid)]) == 0
+    assert capsys.readouterr().out.splitlines() == [
+        "| l_c (rows), ‖l_a‖ (columns) | 0.001 | 0.01 |",
+        "|---|---:|---:|",
+        "| 0.001 | **-1.00** | -2.00 |",
+        "| 0.01 | -3.00 |  |",  # the unfinished pair is left blank
+    ]
+    with pytest.raises(SystemExit):
+        main(["table", "--grid", str(tmp_path)])
+    assert "folder of a `python -m sb3_adama.experiments grid` search" in capsys.readouterr().err

@@ -105,6 +105,10 @@ collect)
     plot() { $PY -m sb3_adama.plot --formats png "$@" > /dev/null || true; }
     table() { $PY -m sb3_adama.experiments table "$@" || echo "(no finished run yet)"; }
     MPE=(--env gt,cn,pp,cl)
+    for env in GoingTogether CooperativeNavigation PredatorPrey Clustering; do
+        grid="$OUT/grid/maddpg-sb3_adama-$env-v0-fixed-grid"
+        [ -f "$grid/trials.csv" ] && table --grid "$grid" > "$TAB/grid_$env.md"
+    done
     if [ -f "$OUT/mpe/summary.csv" ]; then
         plot curves --input "$OUT/mpe" --output "$FIG/paper" --methods "$PAPER_METHODS" "${MPE[@]}"
         plot curves --input "$OUT/mpe" --output "$FIG/practice" --methods adama,fixed,adam,adama_adam "${MPE[@]}"

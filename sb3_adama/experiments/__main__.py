@@ -159,6 +159,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     table.add_argument("--digits", type=int, default=2, help="decimals printed (default: %(default)s)")
     table.add_argument("--budget", action="store_true", help="print the budget table instead")
+    table.add_argument(
+        "--grid",
+        action="store_true",
+        help="INPUT is a `grid` search's folder (or trials.csv): print its scores, l_c by ||l_a||",
+    )
 
     commands.add_parser("methods", help="list the methods", description="List the methods `run` knows.")
     return parser
@@ -284,8 +289,12 @@ def _grid(args: argparse.Namespace) -> int:
 
 
 def _table(args: argparse.Namespace) -> int:
-    from sb3_adama.experiments.tables import budget_table, load_cells, returns_table
+    from sb3_adama.experiments.tables import budget_table, grid_table, load_cells, returns_table
 
+    if args.grid:
+        for index, trials in enumerate(args.inputs):
+            print(("\n" if index else "") + grid_table(trials, args.digits))
+        return 0
     envs = _envs(args.env) if args.env else None
     methods = [method.name for method in parse_methods(args.methods)] if args.methods else None
     labels = [label.strip() for label in args.labels.split(",")] if args.labels else None

@@ -184,3 +184,43 @@ def budget_table(cells: list[Cell], envs: Sequence[str] | None = None, methods: 
             f"| {np.mean(walls):.0f} s | {sum(walls) / 3600:.2f} h |"
         )
     return "\n".join(lines)
+
+
+def grid_table(trials: str | pathlib.Path, digits: int = 2) -> str:
+    """
+    A Markdown table of a Fixed-lr grid search: one row per critic rate l_c, one column per actor rate norm
+    ``||l_a||``, each cell the pair's score (mean final return over its seeds), the best in bold.
+
+    :param trials: the ``trials.csv`` that ``python -m sb3_adama.experiments grid`` writes, or its folder
+    """
+    path = pathlib.Path(trials)
+    if path.is_dir():
+        path = path / "trials.csv"
+    if not path.is_file():
+        raise ValueError(
+            f"{str(path)!r} does not exist: pass the folder of a `python -m sb3_adama.experiments grid` search "
+            "(OUTPUT/<study name>, which holds trials.csv) or its trials.csv."
+        )
+    with path.open(newline="") as file:
+        scores = {
+            (float(row["critic_lr"]), float(row["actor_lr_norm"])): float(row["score"])
+            for row in csv.DictReader(file)
+            if row["state"] == "COMPLETE"
+        }
+    if not scores:
+        raise ValueError(f"{path} holds no finished trial yet.")
+    critic_rates = sorted({pair[0] for pair in scores})
+    actor_rates = sorted({pair[1] for pair in scores})
+    best = max(scores.values())
+    lines = [
+        "| l_c (rows), ‖l_a‖ (columns) | " + " | ".join(f"{rate:g}" for rate in actor_rates) + " |",
+        "|---|" + "---:|" * len(actor_rates),
+    ]
+    for critic_lr in critic_rates:
+        cells = []
+        for actor_lr_norm in actor_rates:
+            score = scores.get((critic_lr, actor_lr_norm))
+            text = "" if score is None else f"{score:.{digits}f}"
+            cells.append(f"**{text}**" if score == best else text)
+        lines.append(f"| {critic_lr:g} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
