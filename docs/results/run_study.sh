@@ -105,6 +105,8 @@ collect)
     plot() { $PY -m sb3_adama.plot --formats png "$@" > /dev/null || true; }
     table() { $PY -m sb3_adama.experiments table "$@" || echo "(no finished run yet)"; }
     MPE=(--env gt,cn,pp,cl)
+    [ -f "$TAB/random.md" ] || $PY docs/results/random_baseline.py --env gt cn pp cl mpe2.simple_spread_v3 \
+        --episodes 1000 > "$TAB/random.md"
     for env in GoingTogether CooperativeNavigation PredatorPrey Clustering; do
         grid="$OUT/grid/maddpg-sb3_adama-$env-v0-fixed-grid"
         [ -f "$grid/trials.csv" ] && table --grid "$grid" > "$TAB/grid_$env.md"
