@@ -145,6 +145,7 @@ collect)
         table "$OUT/mujoco" --digits 1 > "$TAB/mujoco.md"
         table "$OUT/mujoco" --budget > "$TAB/mujoco_budget.md"
     fi
+    $PY docs/results/fill_results.py
     ;;
 save)
     # Small files only (configs, evaluations, done markers, trials); the Optuna database through SQLite's
