@@ -89,6 +89,10 @@ def test_labels_name_the_runs_of_each_input(summary, tmp_path, capsys):
     assert list(table) == ["m = 40", "m = auto"]
     assert table["m = 40"][0].startswith("-21.00 ± 1.00")
     assert table["m = auto"][0].startswith("**-11.60** ± 0.68 (n=5)")  # its adama and fixed runs, 5 seeds, together
+    # --methods picks the runs by their own names before the labels rename them.
+    assert main(["table", str(other), str(summary), "--labels", "a,b", "--env", "gt", "--methods", "adama"]) == 0
+    table = rows(capsys.readouterr().out)
+    assert table["b"][0].startswith("**-12.00** ± 1.15 (n=3)")
     with pytest.raises(SystemExit):
         main(["table", str(other), "--labels", "a,b"])
     assert "2 labels for 1 inputs" in capsys.readouterr().err

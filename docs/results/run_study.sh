@@ -9,6 +9,7 @@
 #   bash docs/results/run_study.sh m           # predator-prey, m = 40, 50, 60, auto
 #   bash docs/results/run_study.sh spread      # mpe2 simple_spread_v3 (N=3, 25 steps), 400k frames, 5 seeds
 #   bash docs/results/run_study.sh mujoco      # HalfCheetah 2x3 and Ant 4x2: MADDPG and DOP x AdaMa, SGD, RMSprop
+#   bash docs/results/run_study.sh l2          # a diagnostic: AdaMa with the budget l = 0.02 instead of 0.01
 #   bash docs/results/run_study.sh collect     # the figures and tables of docs/RESULTS.md from the finished runs
 #   bash docs/results/run_study.sh save        # copy what resumes the study (all but tb/ and models) to docs/results/raw
 #   bash docs/results/run_study.sh restore     # on a new machine: put docs/results/raw back under runs/study
@@ -75,6 +76,16 @@ spread)
         --seeds 5 --timesteps 400000 "${NENVS[@]}" --hyperparams "$EXPLORE" --output "$OUT/spread" \
         --no-save-model --no-progress-bar
     ;;
+l2)
+    # AdaMa keeps l_c + ||l_a|| = l; where the grid's best pair sums to more than the paper's l = 0.01, this asks
+    # whether the budget, rather than the adaptation, is what AdaMa lacks.
+    for env in gt cn pp cl; do
+        $PY -m sb3_adama.experiments run --env "$env" --conf-file "$CONF" --methods adama --seeds 5 $(budget "$env") \
+            "${NENVS[@]}" --hyperparams "$EXPLORE" \
+            "lr_controller_kwargs={'adama': {'l': 0.02, 'm': 'auto', 'alpha': 0.99, 'epsilon': 0.1}}" \
+            --output "$OUT/l2" --no-save-model --no-progress-bar
+    done
+    ;;
 mujoco)
     # Table 2's settings (zoo_configs/) but for the budget: 3e5 env steps per run (the configs: 2e6), 4 copies
     # stepped together, exploration annealed over 150 episodes (the paper: 1e3, half of the configs' budget), and
@@ -133,6 +144,10 @@ collect)
         plot curves $(printf -- '--input %s ' "${m_inputs[@]}") --labels "$labels" --output "$FIG/m"
         plot critic-contribution --input "$OUT/m_auto" --output "$FIG/m" --m 40,50,60
         table "${m_inputs[@]}" --labels "$labels" > "$TAB/m.md"
+    fi
+    if [ -f "$OUT/l2/summary.csv" ]; then
+        table "$OUT/mpe" "$OUT/l2" --methods adama --labels "AdaMa (l = 0.01),AdaMa (l = 0.02)" "${MPE[@]}" \
+            > "$TAB/l2.md"
     fi
     if [ -f "$OUT/spread/summary.csv" ]; then
         plot curves --input "$OUT/spread" --output "$FIG/spread" --x timesteps

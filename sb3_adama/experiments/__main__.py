@@ -155,7 +155,8 @@ def build_parser() -> argparse.ArgumentParser:
     table.add_argument("--methods", help="only these comma-separated methods, in this order")
     table.add_argument(
         "--labels",
-        help="comma-separated names, one per INPUT, which replace the method names of its runs (rows in that order)",
+        help="comma-separated names, one per INPUT, which replace the method names of its runs (rows in that order; "
+        "--methods then picks the runs by their own method names)",
     )
     table.add_argument("--digits", type=int, default=2, help="decimals printed (default: %(default)s)")
     table.add_argument("--budget", action="store_true", help="print the budget table instead")
@@ -298,9 +299,8 @@ def _table(args: argparse.Namespace) -> int:
     envs = _envs(args.env) if args.env else None
     methods = [method.name for method in parse_methods(args.methods)] if args.methods else None
     labels = [label.strip() for label in args.labels.split(",")] if args.labels else None
-    if labels and methods:
-        raise ValueError("--methods and --labels do not go together: with --labels, the labels are the rows.")
-    cells = load_cells(args.inputs, labels)
+    # --methods picks runs by their own method names; with --labels the rows are the labels, in their order.
+    cells = load_cells(args.inputs, labels, methods)
     methods = labels or methods
     print(budget_table(cells, envs, methods) if args.budget else returns_table(cells, envs, methods, args.digits))
     return 0

@@ -55,13 +55,16 @@ def _summary_path(path: str | pathlib.Path) -> pathlib.Path:
     return path
 
 
-def load_cells(paths: Sequence[str | pathlib.Path], labels: Sequence[str] | None = None) -> list[Cell]:
+def load_cells(
+    paths: Sequence[str | pathlib.Path], labels: Sequence[str] | None = None, methods: Sequence[str] | None = None
+) -> list[Cell]:
     """
     Group the rows of the summaries ``paths`` (``summary.csv`` files or the folders holding them) by algorithm, env
     and method, in the order they first appear.
 
     :param labels: one name per path, which replaces the method names of its runs (to compare one method trained
         with other settings into separate folders)
+    :param methods: keep only these methods' runs (their names before ``labels`` replace them)
     """
     if labels is not None and len(labels) != len(paths):
         raise ValueError(f"{len(labels)} labels for {len(paths)} inputs: give one label per input.")
@@ -69,6 +72,8 @@ def load_cells(paths: Sequence[str | pathlib.Path], labels: Sequence[str] | None
     for index, path in enumerate(paths):
         with _summary_path(path).open(newline="") as file:
             for row in csv.DictReader(file):
+                if methods and row["method"] not in methods:
+                    continue
                 method = labels[index] if labels else row["method"]
                 groups.setdefault((row["algo"], row["env"], method), []).append(row)
     return [
