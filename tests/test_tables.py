@@ -63,6 +63,8 @@ def test_returns_table_orders_marks_the_best_and_leaves_missing_runs_blank(summa
 def test_budget_table(summary):
     table = budget_table(load_cells([summary]), envs=[GT])
     assert table.splitlines()[2] == "| maddpg | GT | 5 | 1,000 | 40 | 30 | 16 s | 0.02 h |"
+    in_order = budget_table(load_cells([summary]), envs=[CN, GT]).splitlines()[2:]
+    assert [line.split(" | ")[1] for line in in_order] == ["CN", "GT"]
 
 
 def test_cli_prints_both_tables_and_names_the_fix_for_a_wrong_input(summary, tmp_path, capsys):

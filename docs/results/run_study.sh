@@ -130,6 +130,7 @@ collect)
         table "$OUT/mpe" --methods "$PAPER_METHODS" "${MPE[@]}" > "$TAB/paper.md"
         table "$OUT/mpe" --methods adama,fixed,adam,adama_adam "${MPE[@]}" > "$TAB/practice.md"
         table "$OUT/mpe" --budget "${MPE[@]}" > "$TAB/mpe_budget.md"
+        $PY docs/results/auto_m.py "$OUT/mpe" --methods adama,adaptive_magnitude,adama_adam > "$TAB/auto_m.md"
     fi
     if [ -f "$OUT/tanh/summary.csv" ]; then
         plot curves --input "$OUT/tanh" --output "$FIG/tanh" "${MPE[@]}"

@@ -173,7 +173,8 @@ def budget_table(cells: list[Cell], envs: Sequence[str] | None = None, methods: 
         ),
         "|---|---|---:|---:|---:|---:|---:|---:|",
     ]
-    keys = list(dict.fromkeys((cell.algo, cell.env) for cell in cells))
+    env_order = _order([cell.env for cell in cells], envs)
+    keys = sorted(dict.fromkeys((cell.algo, cell.env) for cell in cells), key=lambda key: env_order.index(key[1]))
     for algo, env in keys:
         group = [cell for cell in cells if (cell.algo, cell.env) == (algo, env)]
         runs = sum(cell.n for cell in group)

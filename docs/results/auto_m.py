@@ -1,0 +1,58 @@
+"""
+The m that m="auto" chose in every AdaMa run of a stage (the mean critic contribution of its first 100 updates,
+logged as adama/m), beside the paper's hand-set m (Table 1), and the rates AdaMa then held: the mean l_c and ||l_a||
+over the last 80% of the logged updates. Reads the runs' tensorboard logs:
+
+    python docs/results/auto_m.py runs/study/mpe --methods adama,adaptive_magnitude
+"""
+
+from __future__ import annotations
+
+import argparse
+import pathlib
+
+import numpy as np
+
+from sb3_adama.experiments.config import env_label
+from sb3_adama.plot import read_scalars, run_folders
+
+PAPER_M = {
+    "sb3_adama/GoingTogether-v0": 10,
+    "sb3_adama/CooperativeNavigation-v0": 5,
+    "sb3_adama/PredatorPrey-v0": 50,
+    "sb3_adama/Clustering-v0": 80,
+}
+ENV_ORDER = list(PAPER_M)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("input", type=pathlib.Path, help="an `experiments run` output folder")
+    parser.add_argument("--methods", default="adama", help="comma-separated methods (default: %(default)s)")
+    args = parser.parse_args()
+    methods = args.methods.split(",")
+    rows: dict[tuple[str, str], list[tuple[float, float, float]]] = {}
+    for run_dir, settings in run_folders(args.input):
+        if settings["method"] not in methods or not (run_dir / "done.json").is_file():
+            continue
+        scalars = read_scalars(run_dir, ["adama/m", "lr/critic", "lr/actor_norm"])
+        if "adama/m" not in scalars:
+            continue
+        late = {tag: values[len(values) // 5 :] for tag, (_, values) in scalars.items()}
+        rows.setdefault((settings["env"], settings["method"]), []).append(
+            (float(scalars["adama/m"][1][-1]), float(np.mean(late["lr/critic"])), float(np.mean(late["lr/actor_norm"])))
+        )
+    print("| env | method | seeds | m chosen (mean; min–max) | the paper's m | mean l_c, last 80% | mean ‖l_a‖, last 80% |")
+    print("|---|---|---:|---:|---:|---:|---:|")
+    order = sorted(rows, key=lambda key: (ENV_ORDER.index(key[0]) if key[0] in ENV_ORDER else 99, key))
+    for env, method in order:
+        values = np.array(rows[env, method])
+        m = values[:, 0]
+        print(
+            f"| {env_label(env)} | {method} | {len(values)} | {m.mean():.3g}; {m.min():.3g}–{m.max():.3g} "
+            f"| {PAPER_M.get(env, '–')} | {values[:, 1].mean():.4f} | {values[:, 2].mean():.4f} |"
+        )
+
+
+if __name__ == "__main__":
+    main()
