@@ -127,6 +127,7 @@ collect)
         plot curves --input "$OUT/mpe" --output "$FIG/practice" --methods adama,fixed,adam,adama_adam "${MPE[@]}"
         plot actor-rates --input "$OUT/mpe" --output "$FIG/rates" --methods adama,adaptive_direction "${MPE[@]}"
         plot rates --input "$OUT/mpe" --output "$FIG/rates" --methods adama,adaptive_magnitude "${MPE[@]}"
+        plot critic-contribution --input "$OUT/mpe" --output "$FIG/rates" --methods adama "${MPE[@]}"
         table "$OUT/mpe" --methods "$PAPER_METHODS" "${MPE[@]}" > "$TAB/paper.md"
         table "$OUT/mpe" --methods adama,fixed,adam,adama_adam "${MPE[@]}" > "$TAB/practice.md"
         table "$OUT/mpe" --budget "${MPE[@]}" > "$TAB/mpe_budget.md"
