@@ -43,16 +43,19 @@ class Cell:
         return float(np.std(self.returns, ddof=1) / math.sqrt(self.n))
 
 
-def _summary_path(path: str | pathlib.Path) -> pathlib.Path:
+def _csv_file(path: str | pathlib.Path, name: str, what: str) -> pathlib.Path:
+    """``path`` if it is a file, else the file ``name`` in the folder ``path``; ``what`` says what to pass instead."""
     path = pathlib.Path(path)
     if path.is_dir():
-        path = path / "summary.csv"
+        path = path / name
     if not path.is_file():
-        raise ValueError(
-            f"{str(path)!r} does not exist: pass the OUTPUT folder of `python -m sb3_adama.experiments run` "
-            "(it holds summary.csv once a run has finished) or a summary.csv."
-        )
+        raise ValueError(f"{str(path)!r} does not exist: pass {what}.")
     return path
+
+
+def _span(values: list[int]) -> str:
+    low, high = min(values), max(values)
+    return f"{low:,}" if low == high else f"{low:,}–{high:,}"
 
 
 def load_cells(
@@ -70,7 +73,11 @@ def load_cells(
         raise ValueError(f"{len(labels)} labels for {len(paths)} inputs: give one label per input.")
     groups: dict[tuple[str, str, str], list[dict[str, str]]] = {}
     for index, path in enumerate(paths):
-        with _summary_path(path).open(newline="") as file:
+        summary = _csv_file(
+            path, "summary.csv", "the OUTPUT folder of `python -m sb3_adama.experiments run` (it holds summary.csv "
+            "once a run has finished) or a summary.csv",
+        )  # fmt: skip
+        with summary.open(newline="") as file:
             for row in csv.DictReader(file):
                 if methods and row["method"] not in methods:
                     continue
@@ -125,9 +132,7 @@ def returns_table(
     algos = list(dict.fromkeys(cell.algo for cell in cells))
     rows = [(algo, method) for algo in algos for method in _order([c.method for c in cells if c.algo == algo], methods)]
     by_key = {(cell.algo, cell.method, cell.env): cell for cell in cells}
-    best = {
-        env: max(cell.mean for cell in cells if cell.env == env) for env in env_order
-    }  # fmt: skip
+    best = {env: max(cell.mean for cell in cells if cell.env == env) for env in env_order}
     seeds = {cell.n for cell in cells}
     lines = [
         "| method | " + " | ".join(env_label(env) for env in env_order) + " |",
@@ -179,14 +184,9 @@ def budget_table(cells: list[Cell], envs: Sequence[str] | None = None, methods: 
         group = [cell for cell in cells if (cell.algo, cell.env) == (algo, env)]
         runs = sum(cell.n for cell in group)
         walls = [wall for cell in group for wall in cell.wall_times]
-
-        def span(values: list[int]) -> str:
-            low, high = min(values), max(values)
-            return f"{low:,}" if low == high else f"{low:,}–{high:,}"
-
         lines.append(
-            f"| {algo} | {env_label(env)} | {runs} | {span([t for c in group for t in c.timesteps])} "
-            f"| {span([e for c in group for e in c.episodes])} | {span([u for c in group for u in c.n_updates])} "
+            f"| {algo} | {env_label(env)} | {runs} | {_span([t for c in group for t in c.timesteps])} "
+            f"| {_span([e for c in group for e in c.episodes])} | {_span([u for c in group for u in c.n_updates])} "
             f"| {np.mean(walls):.0f} s | {sum(walls) / 3600:.2f} h |"
         )
     return "\n".join(lines)
@@ -199,14 +199,10 @@ def grid_table(trials: str | pathlib.Path, digits: int = 2) -> str:
 
     :param trials: the ``trials.csv`` that ``python -m sb3_adama.experiments grid`` writes, or its folder
     """
-    path = pathlib.Path(trials)
-    if path.is_dir():
-        path = path / "trials.csv"
-    if not path.is_file():
-        raise ValueError(
-            f"{str(path)!r} does not exist: pass the folder of a `python -m sb3_adama.experiments grid` search "
-            "(OUTPUT/<study name>, which holds trials.csv) or its trials.csv."
-        )
+    path = _csv_file(
+        trials, "trials.csv", "the folder of a `python -m sb3_adama.experiments grid` search (OUTPUT/<study name>, "
+        "which holds trials.csv) or its trials.csv",
+    )  # fmt: skip
     with path.open(newline="") as file:
         scores = {
             (float(row["critic_lr"]), float(row["actor_lr_norm"])): float(row["score"])
