@@ -122,6 +122,36 @@ def test_rerun_after_an_interruption_redoes_only_the_unfinished_runs(tmp_path):
     assert all(int(r["episodes"]) == 300 for r in summary)
 
 
+@pytest.mark.parametrize("stop", [signal.SIGTERM, signal.SIGKILL])
+def test_stopping_the_command_stops_its_worker_processes(tmp_path, stop):
+    import psutil
+
+    args = [
+        sys.executable, "-m", "sb3_adama.experiments", "run", "--env", "gt", "--methods", "adama", "--seeds", "2",
+        "--timesteps", "1000000", "--output", str(tmp_path), "--workers", "2", "--no-progress-bar",
+        "--hyperparams", "batch_size=32", "learning_starts=100", "buffer_size=5000",
+    ]  # fmt: skip
+    process = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    runs = tmp_path / "maddpg" / "sb3_adama-GoingTogether-v0" / "adama"
+    deadline = time.time() + 120
+    while not all((runs / f"seed_{k}" / "config.json").is_file() for k in range(2)):  # both workers are training
+        assert process.poll() is None and time.time() < deadline, process.stderr.read() if process.poll() else "timeout"
+        time.sleep(0.05)
+    workers = [
+        child
+        for child in psutil.Process(process.pid).children(recursive=True)
+        if "spawn_main" in " ".join(child.cmdline())
+    ]
+    assert len(workers) >= 2
+    process.send_signal(stop)
+    returncode = process.wait(timeout=60)
+    _, alive = psutil.wait_procs(workers, timeout=15)
+    assert not alive, f"{len(alive)} worker(s) still running after the command was stopped"
+    if stop == signal.SIGTERM:
+        assert returncode == 130 and "Run the same command again to resume" in process.stderr.read()
+    assert not any((runs / f"seed_{k}" / "done.json").is_file() for k in range(2))
+
+
 def test_bad_input_names_the_fix(tmp_path, capsys):
     with pytest.raises(SystemExit):
         main(["run", "--env", "gt", "--methods", "adama,bogus", "--output", str(tmp_path)])

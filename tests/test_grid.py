@@ -3,6 +3,7 @@
 import os
 import pathlib
 import shutil
+import signal
 import subprocess
 import sys
 import time
@@ -70,6 +71,26 @@ def test_two_workers_on_one_sqlite_storage_survive_killing_one(tmp_path):
     retried = [t for t in complete if t.system_attrs.get("failed_trial") == failed[0].number]
     assert len(retried) == 1 and retried[0].params == failed[0].params
     assert (tmp_path / STUDY / "trials.csv").is_file()
+
+
+@pytest.mark.parametrize("stop", [signal.SIGTERM, signal.SIGKILL])
+def test_stopping_the_command_stops_its_workers(tmp_path, stop):
+    import psutil
+
+    process = subprocess.Popen(
+        grid_command(tmp_path, "--timesteps", "1000000", "--workers", "2"), stdout=subprocess.PIPE, text=True
+    )
+    lines = []
+    while not any("started" in line for line in lines):  # until a worker is training
+        lines.append(process.stdout.readline())
+        assert lines[-1] or process.poll() is None, "".join(lines)
+    workers = psutil.Process(process.pid).children()
+    assert len(workers) >= 2
+    process.send_signal(stop)
+    returncode = process.wait(timeout=60)
+    _, alive = psutil.wait_procs(workers, timeout=15)
+    assert not alive, f"{len(alive)} worker(s) still running after the command was stopped"
+    assert returncode == (130 if stop == signal.SIGTERM else -signal.SIGKILL)
 
 
 def test_rerunning_resumes_and_writes_the_best_pair_into_a_config(tmp_path, capsys):

@@ -19,6 +19,7 @@ import itertools
 import json
 import math
 import multiprocessing
+import os
 import pathlib
 import sys
 import time
@@ -27,6 +28,7 @@ from collections.abc import Sequence
 from typing import Any
 
 from sb3_adama.experiments.config import env_tag
+from sb3_adama.experiments.processes import exit_with_parent, sigterm_as_interrupt
 from sb3_adama.experiments.runner import RunSpec, available_cores, jsonable, run_one
 
 PARAMS = ("critic_lr", "actor_lr_norm")
@@ -327,9 +329,10 @@ def requeue_running(search: GridSearch) -> int:
     return count
 
 
-def _work_quietly(search: GridSearch, threads: int) -> None:
+def _work_quietly(search: GridSearch, threads: int, parent: int) -> None:
     import torch as th
 
+    exit_with_parent(parent)
     th.set_num_threads(threads)
     work(search, progress_bar=False)
 
@@ -350,15 +353,16 @@ def run_grid(search: GridSearch, workers: int = 1, progress_bar: bool = True) ->
 
     context = multiprocessing.get_context("spawn")
     threads = max(1, available_cores() // workers)
-    processes = [context.Process(target=_work_quietly, args=(search, threads)) for _ in range(workers)]
+    processes = [context.Process(target=_work_quietly, args=(search, threads, os.getpid())) for _ in range(workers)]
     for process in processes:
         process.start()
     study = open_study(search, heartbeat=False)
     bar = tqdm(total=len(search.points), unit="pair", desc=search.study_name, disable=not progress_bar, file=sys.stderr)
     try:
-        while any(process.is_alive() for process in processes):
-            time.sleep(2.0)
-            bar.update(len(grid_status(study, search.points).complete) - bar.n)
+        with sigterm_as_interrupt():  # `kill <pid>` stops the workers too, as Ctrl-C does
+            while any(process.is_alive() for process in processes):
+                time.sleep(2.0)
+                bar.update(len(grid_status(study, search.points).complete) - bar.n)
     except KeyboardInterrupt:
         for process in processes:
             process.terminate()

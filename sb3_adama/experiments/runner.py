@@ -40,6 +40,7 @@ from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_adama.experiments.config import algorithm_class, env_tag, is_mpe
 from sb3_adama.experiments.methods import get_method
+from sb3_adama.experiments.processes import exit_with_parent, sigterm_as_interrupt
 from sb3_adama.version import __version__
 
 EVALUATION_FIELDS = ("timesteps", "episodes", "mean_return", "std_return", "eval_episodes", "wall_time_s")
@@ -372,12 +373,18 @@ def available_cores() -> int:
         return os.cpu_count() or 1
 
 
-def _init_worker(threads: int) -> None:
+_progress: Any = None  # in a worker process: the queue its runs report env steps to
+
+
+def _init_worker(parent: int, threads: int, progress: Any) -> None:
+    global _progress
+    exit_with_parent(parent)
     th.set_num_threads(threads)
+    _progress = progress
 
 
-def _run_in_worker(spec: RunSpec, index: int, progress: Any) -> dict[str, Any]:
-    return run_one(spec, report=lambda steps: progress.put((index, steps)))
+def _run_in_worker(spec: RunSpec, index: int) -> dict[str, Any]:
+    return run_one(spec, report=lambda steps: _progress.put((index, steps)))
 
 
 def run_experiments(
@@ -423,20 +430,21 @@ def run_experiments(
         bar.set_postfix_str(f"done: {specs[index].name} ({summary['final_mean_return']:.3g})")
 
     try:
-        if workers == 1 or len(pending) <= 1:
-            # One run at a time: it gets every core.
-            previous = th.get_num_threads()
-            th.set_num_threads(cores)
-            try:
-                for index, spec in pending:
-                    try:
-                        finished(index, run_one(spec, report=bar.update))
-                    except Exception as error:  # noqa: BLE001  (the other runs go on; reported at the end)
-                        failures.append((spec, error))
-            finally:
-                th.set_num_threads(previous)
-        else:
-            _run_in_pool(specs, pending, workers, threads, bar, finished, failures)
+        with sigterm_as_interrupt():  # `kill <pid>` stops like Ctrl-C: the workers with it
+            if workers == 1 or len(pending) <= 1:
+                # One run at a time: it gets every core.
+                previous = th.get_num_threads()
+                th.set_num_threads(cores)
+                try:
+                    for index, spec in pending:
+                        try:
+                            finished(index, run_one(spec, report=bar.update))
+                        except Exception as error:  # noqa: BLE001  (the other runs go on; reported at the end)
+                            failures.append((spec, error))
+                finally:
+                    th.set_num_threads(previous)
+            else:
+                _run_in_pool(specs, pending, workers, threads, bar, finished, failures)
     except KeyboardInterrupt:
         bar.close()
         print(
@@ -469,27 +477,36 @@ def _run_in_pool(
     for variable in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
         os.environ.setdefault(variable, str(threads))
     context = multiprocessing.get_context("spawn")
-    with context.Manager() as manager:
-        progress = manager.Queue()
-        with concurrent.futures.ProcessPoolExecutor(
-            max_workers=workers, mp_context=context, initializer=_init_worker, initargs=(threads,)
-        ) as pool:
-            futures = {pool.submit(_run_in_worker, spec, index, progress): index for index, spec in pending}
-            try:
-                while futures:
-                    done, _ = concurrent.futures.wait(futures, timeout=0.5, return_when="FIRST_COMPLETED")
-                    _drain(progress, bar)
-                    for future in done:
-                        index = futures.pop(future)
-                        try:
-                            finished(index, future.result())
-                        except Exception as error:  # noqa: BLE001
-                            failures.append((specs[index], error))
+    progress = context.Queue()
+    with concurrent.futures.ProcessPoolExecutor(
+        max_workers=workers, mp_context=context, initializer=_init_worker, initargs=(os.getpid(), threads, progress)
+    ) as pool:
+        futures = {pool.submit(_run_in_worker, spec, index): index for index, spec in pending}
+        try:
+            while futures:
+                done, _ = concurrent.futures.wait(futures, timeout=0.5, return_when="FIRST_COMPLETED")
                 _drain(progress, bar)
-            except BaseException:
-                for future in futures:
-                    future.cancel()
-                raise
+                for future in done:
+                    index = futures.pop(future)
+                    try:
+                        finished(index, future.result())
+                    except Exception as error:  # noqa: BLE001
+                        failures.append((specs[index], error))
+            _drain(progress, bar)
+        except BaseException:
+            # Interrupted (Ctrl-C, SIGTERM): the workers' runs are stopped, not waited for.
+            for future in futures:
+                future.cancel()
+            _terminate_workers(pool)
+            raise
+
+
+def _terminate_workers(pool: concurrent.futures.ProcessPoolExecutor) -> None:
+    if hasattr(pool, "terminate_workers"):  # Python >= 3.14
+        pool.terminate_workers()
+        return
+    for process in list((pool._processes or {}).values()):
+        process.terminate()
 
 
 def _drain(progress: Any, bar: Any) -> None:
