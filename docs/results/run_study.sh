@@ -132,6 +132,7 @@ collect)
         table "$OUT/mpe" --methods adama,fixed,adam,adama_adam "${MPE[@]}" > "$TAB/practice.md"
         table "$OUT/mpe" --budget "${MPE[@]}" > "$TAB/mpe_budget.md"
         $PY docs/results/auto_m.py "$OUT/mpe" --methods adama,adaptive_magnitude,adama_adam > "$TAB/auto_m.md"
+        $PY docs/results/contributions.py "$OUT/mpe" --methods adama,adama_adam > "$TAB/contributions.md"
     fi
     if [ -f "$OUT/tanh/summary.csv" ]; then
         plot curves --input "$OUT/tanh" --output "$FIG/tanh" "${MPE[@]}"
@@ -145,6 +146,7 @@ collect)
         labels=$(IFS=,; echo "${m_labels[*]}")
         plot curves $(printf -- '--input %s ' "${m_inputs[@]}") --labels "$labels" --output "$FIG/m"
         plot critic-contribution --input "$OUT/m_auto" --output "$FIG/m" --m 40,50,60
+        [ -f "$OUT/m_40/summary.csv" ] && $PY docs/results/contributions.py "$OUT/m_40" > "$TAB/contributions_m40.md"
         table "${m_inputs[@]}" --labels "$labels" > "$TAB/m.md"
     fi
     if [ -f "$OUT/l2/summary.csv" ]; then

@@ -1,0 +1,69 @@
+"""
+The critic's contribution against AdaMa's m, phase by phase of training: for every (env, method) of a stage, the
+median over the logged updates of each phase of `critic_contribution / m` (the quantity eq. (2) clips to
+[ε, 1 − ε]), and the share of those updates where the clip holds l_c at its floor (ratio < ε) or its ceiling
+(ratio > 1 − ε). Each cell is the median over seeds. Reads the runs' tensorboard logs (adama/critic_contribution,
+adama/m):
+
+    python docs/results/contributions.py runs/study/mpe --methods adama --epsilon 0.1
+"""
+
+from __future__ import annotations
+
+import argparse
+import pathlib
+
+import numpy as np
+
+from sb3_adama.experiments.config import env_label
+from sb3_adama.plot import read_scalars, run_folders
+
+# Phases as fractions of the run's logged updates; the study's MPE runs anneal exploration over their first 20%.
+PHASES = ((0.0, 0.05), (0.05, 0.2), (0.2, 0.6), (0.6, 1.0))
+ENV_ORDER = ("GT", "CN", "PP", "CL")
+
+
+def phase_stats(ratio: np.ndarray, epsilon: float) -> list[tuple[float, float, float]]:
+    """(median ratio, share below ε, share above 1 − ε) in each phase."""
+    out = []
+    for start, stop in PHASES:
+        part = ratio[int(start * len(ratio)) : max(int(stop * len(ratio)), int(start * len(ratio)) + 1)]
+        out.append((float(np.median(part)), float(np.mean(part < epsilon)), float(np.mean(part > 1 - epsilon))))
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("input", type=pathlib.Path, help="an `experiments run` output folder")
+    parser.add_argument("--methods", default="adama", help="comma-separated methods (default: %(default)s)")
+    parser.add_argument("--epsilon", type=float, default=0.1, help="AdaMa's ε (default: %(default)s)")
+    args = parser.parse_args()
+    methods = args.methods.split(",")
+    rows: dict[tuple[str, str], list[list[tuple[float, float, float]]]] = {}
+    for run_dir, settings in run_folders(args.input):
+        if settings["method"] not in methods or not (run_dir / "done.json").is_file():
+            continue
+        scalars = read_scalars(run_dir, ["adama/critic_contribution", "adama/m"])
+        if "adama/m" not in scalars or "adama/critic_contribution" not in scalars:
+            continue
+        m = float(scalars["adama/m"][1][-1])
+        ratio = scalars["adama/critic_contribution"][1] / m
+        rows.setdefault((settings["env"], settings["method"]), []).append(phase_stats(ratio, args.epsilon))
+    names = [f"{start:.0%}–{stop:.0%}" for start, stop in PHASES]
+    print(
+        f"Median of critic contribution / m per phase of the logged updates (in brackets: % of updates with l_c at "
+        f"its floor, ratio < ε = {args.epsilon:g} / at its ceiling, ratio > 1 − ε); median over seeds.\n"
+    )
+    print("| env | method | seeds | " + " | ".join(names) + " |")
+    print("|---|---|---:|" + "---:|" * len(names))
+    order = sorted(
+        rows, key=lambda key: (ENV_ORDER.index(env_label(key[0])) if env_label(key[0]) in ENV_ORDER else 9, key)
+    )
+    for env, method in order:
+        stats = np.median(np.array(rows[env, method]), axis=0)  # (phase, stat) over seeds
+        cells = [f"{median:.3g} ({100 * low:.0f} / {100 * high:.0f})" for median, low, high in stats]
+        print(f"| {env_label(env)} | {method} | {len(rows[env, method])} | " + " | ".join(cells) + " |")
+
+
+if __name__ == "__main__":
+    main()
