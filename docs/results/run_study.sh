@@ -137,6 +137,7 @@ collect)
     if [ -f "$OUT/tanh/summary.csv" ]; then
         plot curves --input "$OUT/tanh" --output "$FIG/tanh" "${MPE[@]}"
         table "$OUT/tanh" "${MPE[@]}" > "$TAB/tanh.md"
+        table "$OUT/tanh" --budget "${MPE[@]}" > "$TAB/tanh_budget.md"
     fi
     m_inputs=() m_labels=()
     for m in 40 50 60 auto; do
@@ -152,6 +153,9 @@ collect)
     if [ -f "$OUT/l2/summary.csv" ]; then
         table "$OUT/mpe" "$OUT/l2" --methods adama --labels "AdaMa (l = 0.01),AdaMa (l = 0.02)" "${MPE[@]}" \
             > "$TAB/l2.md"
+        table "$OUT/l2" --budget "${MPE[@]}" > "$TAB/l2_budget.md"
+        plot curves --input "$OUT/mpe" --input "$OUT/l2" --methods adama \
+            --labels "AdaMa (l = 0.01),AdaMa (l = 0.02)" --output "$FIG/l2" "${MPE[@]}"
     fi
     if [ -f "$OUT/spread/summary.csv" ]; then
         plot curves --input "$OUT/spread" --output "$FIG/spread" --x timesteps
