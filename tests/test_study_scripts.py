@@ -1,0 +1,42 @@
+"""The helpers of docs/results/ that turn runs into the numbers of docs/RESULTS.md."""
+
+import importlib.util
+import pathlib
+
+import numpy as np
+import pytest
+
+RESULTS = pathlib.Path(__file__).resolve().parents[1] / "docs" / "results"
+
+
+def load(name):
+    spec = importlib.util.spec_from_file_location(name, RESULTS / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_phase_stats_are_medians_and_clip_shares_of_each_phase():
+    contributions = load("contributions")
+    # 100 logged ratios: phase 0-5% all 2.0 (ceiling), 5-20% all 0.05 (floor), then 0.5 and a mix.
+    ratio = np.concatenate([np.full(5, 2.0), np.full(15, 0.05), np.full(40, 0.5), np.tile([0.01, 0.5, 3.0, 3.0], 10)])
+    stats = contributions.phase_stats(ratio, epsilon=0.1)
+    assert [s[0] for s in stats] == [2.0, 0.05, 0.5, pytest.approx(1.75)]
+    assert [s[1] for s in stats] == [0.0, 1.0, 0.0, 0.25]  # below ε: l_c at its floor
+    assert [s[2] for s in stats] == [1.0, 0.0, 0.0, 0.5]  # above 1 - ε: l_c at its ceiling
+    # A short log still gives every phase at least one value.
+    assert len(contributions.phase_stats(np.array([0.3, 0.4]), epsilon=0.1)) == len(contributions.PHASES)
+
+
+def test_fill_replaces_only_marked_blocks_whose_table_exists(tmp_path):
+    fill_results = load("fill_results")
+    (tmp_path / "a.md").write_text("| new |\n")
+    document = (
+        "x\n<!-- table: a.md -->\n| old |\n<!-- end table -->\ny\n<!-- table: b.md -->\nkept\n<!-- end table -->\n"
+    )
+    text, missing = fill_results.fill(document, tmp_path)
+    assert (
+        text
+        == "x\n<!-- table: a.md -->\n| new |\n<!-- end table -->\ny\n<!-- table: b.md -->\nkept\n<!-- end table -->\n"
+    )
+    assert missing == ["b.md"]
