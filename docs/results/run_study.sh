@@ -133,6 +133,8 @@ collect)
         table "$OUT/mpe" --budget "${MPE[@]}" > "$TAB/mpe_budget.md"
         $PY docs/results/auto_m.py "$OUT/mpe" --methods adama,adaptive_magnitude,adama_adam > "$TAB/auto_m.md"
         $PY docs/results/contributions.py "$OUT/mpe" --methods adama,adama_adam > "$TAB/contributions.md"
+        $PY docs/results/speed.py "$OUT/mpe" --at 200,500,1000,2000,5000 \
+            --methods fixed,adama,adaptive_magnitude,adagrad,adam,adama_adam > "$TAB/speed.md"
     fi
     if [ -f "$OUT/tanh/summary.csv" ]; then
         plot curves --input "$OUT/tanh" --output "$FIG/tanh" "${MPE[@]}"
@@ -161,6 +163,10 @@ collect)
         plot curves --input "$OUT/spread" --output "$FIG/spread" --x timesteps
         table "$OUT/spread" > "$TAB/spread.md"
         table "$OUT/spread" --budget > "$TAB/spread_budget.md"
+        $PY docs/results/speed.py "$OUT/spread" --x timesteps --at 25000,50000,100000,200000,300000 \
+            --methods adama,adam,adama_adam > "$TAB/spread_speed.md"
+        $PY docs/results/contributions.py "$OUT/spread" --methods adama,adama_adam > "$TAB/spread_contributions.md"
+        $PY docs/results/auto_m.py "$OUT/spread" --methods adama,adama_adam > "$TAB/spread_auto_m.md"
     fi
     if [ -f "$OUT/mujoco/summary.csv" ]; then
         plot curves --input "$OUT/mujoco" --output "$FIG/mujoco" --x timesteps
