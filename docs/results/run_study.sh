@@ -140,6 +140,7 @@ collect)
         plot curves --input "$OUT/tanh" --output "$FIG/tanh" "${MPE[@]}"
         table "$OUT/tanh" "${MPE[@]}" > "$TAB/tanh.md"
         table "$OUT/tanh" --budget "${MPE[@]}" > "$TAB/tanh_budget.md"
+        plot actor-rates --input "$OUT/tanh" --output "$FIG/tanh" "${MPE[@]}"
     fi
     m_inputs=() m_labels=()
     for m in 40 50 60 auto; do
