@@ -141,6 +141,7 @@ collect)
         table "$OUT/tanh" "${MPE[@]}" > "$TAB/tanh.md"
         table "$OUT/tanh" --budget "${MPE[@]}" > "$TAB/tanh_budget.md"
         plot actor-rates --input "$OUT/tanh" --output "$FIG/tanh" "${MPE[@]}"
+        $PY docs/results/order2_term.py "$OUT/tanh" > "$TAB/tanh_order2.md"
     fi
     m_inputs=() m_labels=()
     for m in 40 50 60 auto; do
