@@ -175,6 +175,7 @@ collect)
         plot actor-rates rates --input "$OUT/mujoco" --output "$FIG/mujoco" --methods adama
         table "$OUT/mujoco" --digits 1 > "$TAB/mujoco.md"
         table "$OUT/mujoco" --budget > "$TAB/mujoco_budget.md"
+        $PY docs/results/speed.py "$OUT/mujoco" --x timesteps --at 0,60000,120000,180000,240000 > "$TAB/mujoco_speed.md"
     fi
     $PY docs/results/fill_results.py
     ;;

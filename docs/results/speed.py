@@ -36,23 +36,29 @@ def main() -> None:
     args = parser.parse_args()
     points = [float(p) for p in args.at.split(",")]
     methods = args.methods.split(",") if args.methods else None
-    curves = learning_curves(load_results(args.input), args.x)
-    envs = sorted(
-        {env for env, _ in curves}, key=lambda e: (ENV_ORDER.index(env_label(e)) if env_label(e) in ENV_ORDER else 9, e)
-    )
-    for env in envs:
-        rows = [(method, curve) for (e, method), curve in sorted(curves.items()) if e == env]
-        rows = [(m, c) for m, c in rows if methods is None or m in methods]
-        if methods:
-            rows.sort(key=lambda row: methods.index(row[0]))
-        print(f"{env_label(env)}: mean return over seeds at about this many {args.x} (the evaluation nearest)\n")
-        print("| method | " + " | ".join(f"{p:,.0f}" for p in points) + " | end |")
-        print("|---|" + "---:|" * (len(points) + 1))
-        for method, curve in rows:
-            label = METHODS[method].label if method in METHODS else method
-            cells = [f"{value:.2f}" for _, value in at_points(curve, points)]
-            print(f"| {label.replace('|', chr(92) + '|')} | " + " | ".join(cells) + " |")
-        print()
+    rows = load_results(args.input)
+    algos = list(dict.fromkeys(row["algo"] for row in rows))
+    for algo in algos:
+        curves = learning_curves([row for row in rows if row["algo"] == algo], args.x)
+        envs = sorted({env for env, _ in curves}, key=_env_key)
+        for env in envs:
+            table = [(method, curve) for (e, method), curve in sorted(curves.items()) if e == env]
+            table = [(m, c) for m, c in table if methods is None or m in methods]
+            if methods:
+                table.sort(key=lambda row: methods.index(row[0]))
+            name = f"{algo.upper()}, {env_label(env)}" if len(algos) > 1 else env_label(env)
+            print(f"{name}: mean return over seeds at about this many {args.x} (the evaluation nearest)\n")
+            print("| method | " + " | ".join(f"{p:,.0f}" for p in points) + " | end |")
+            print("|---|" + "---:|" * (len(points) + 1))
+            for method, curve in table:
+                label = METHODS[method].label if method in METHODS else method
+                cells = [f"{value:.2f}" for _, value in at_points(curve, points)]
+                print(f"| {label.replace('|', chr(92) + '|')} | " + " | ".join(cells) + " |")
+            print()
+
+
+def _env_key(env: str) -> tuple[int, str]:
+    return (ENV_ORDER.index(env_label(env)) if env_label(env) in ENV_ORDER else len(ENV_ORDER), env)
 
 
 if __name__ == "__main__":
