@@ -77,9 +77,10 @@ spread)
         --no-save-model --no-progress-bar
     ;;
 l2)
-    # AdaMa keeps l_c + ||l_a|| = l; where the grid's best pair sums to more than the paper's l = 0.01, this asks
-    # whether the budget, rather than the adaptation, is what AdaMa lacks.
-    for env in gt cn pp cl; do
+    # AdaMa keeps l_c + ||l_a|| = l; where the grid's best pair sums to more than the paper's l = 0.01 (GT and CN:
+    # 0.02), this asks whether the budget, rather than the adaptation, is what AdaMa lacks. (PP's and CL's best
+    # pairs sum to 0.011 and 0.008: about l.)
+    for env in gt cn; do
         $PY -m sb3_adama.experiments run --env "$env" --conf-file "$CONF" --methods adama --seeds 5 $(budget "$env") \
             "${NENVS[@]}" --hyperparams "$EXPLORE" \
             "lr_controller_kwargs={'adama': {'l': 0.02, 'm': 'auto', 'alpha': 0.99, 'epsilon': 0.1}}" \
@@ -155,11 +156,11 @@ collect)
         table "${m_inputs[@]}" --labels "$labels" > "$TAB/m.md"
     fi
     if [ -f "$OUT/l2/summary.csv" ]; then
-        table "$OUT/mpe" "$OUT/l2" --methods adama --labels "AdaMa (l = 0.01),AdaMa (l = 0.02)" "${MPE[@]}" \
+        table "$OUT/mpe" "$OUT/l2" --methods adama --labels "AdaMa (l = 0.01),AdaMa (l = 0.02)" --env gt,cn \
             > "$TAB/l2.md"
-        table "$OUT/l2" --budget "${MPE[@]}" > "$TAB/l2_budget.md"
+        table "$OUT/l2" --budget --env gt,cn > "$TAB/l2_budget.md"
         plot curves --input "$OUT/mpe" --input "$OUT/l2" --methods adama \
-            --labels "AdaMa (l = 0.01),AdaMa (l = 0.02)" --output "$FIG/l2" "${MPE[@]}"
+            --labels "AdaMa (l = 0.01),AdaMa (l = 0.02)" --output "$FIG/l2" --env gt,cn
     fi
     if [ -f "$OUT/spread/summary.csv" ]; then
         plot curves --input "$OUT/spread" --output "$FIG/spread" --x timesteps
