@@ -39,7 +39,7 @@ def main() -> None:
     parser.add_argument("--epsilon", type=float, default=0.1, help="AdaMa's ε (default: %(default)s)")
     args = parser.parse_args()
     methods = args.methods.split(",")
-    rows: dict[tuple[str, str], list[list[tuple[float, float, float]]]] = {}
+    rows: dict[tuple[str, str, str], list[list[tuple[float, float, float]]]] = {}
     for run_dir, settings in run_folders(args.input):
         if settings["method"] not in methods or not (run_dir / "done.json").is_file():
             continue
@@ -48,21 +48,24 @@ def main() -> None:
             continue
         m = float(scalars["adama/m"][1][-1])
         ratio = scalars["adama/critic_contribution"][1] / m
-        rows.setdefault((settings["env"], settings["method"]), []).append(phase_stats(ratio, args.epsilon))
+        key = (settings.get("algo", "maddpg"), settings["env"], settings["method"])
+        rows.setdefault(key, []).append(phase_stats(ratio, args.epsilon))
     names = [f"{start:.0%}–{stop:.0%}" for start, stop in PHASES]
     print(
         f"Median of critic contribution / m per phase of the logged updates (in brackets: % of updates with l_c at "
         f"its floor, ratio < ε = {args.epsilon:g} / at its ceiling, ratio > 1 − ε); median over seeds.\n"
     )
+    algos = {algo for algo, _, _ in rows}
     print("| env | method | seeds | " + " | ".join(names) + " |")
     print("|---|---|---:|" + "---:|" * len(names))
     order = sorted(
-        rows, key=lambda key: (ENV_ORDER.index(env_label(key[0])) if env_label(key[0]) in ENV_ORDER else 9, key)
+        rows, key=lambda key: (ENV_ORDER.index(env_label(key[1])) if env_label(key[1]) in ENV_ORDER else 9, key)
     )
-    for env, method in order:
-        stats = np.median(np.array(rows[env, method]), axis=0)  # (phase, stat) over seeds
+    for algo, env, method in order:
+        stats = np.median(np.array(rows[algo, env, method]), axis=0)  # (phase, stat) over seeds
         cells = [f"{median:.3g} ({100 * low:.0f} / {100 * high:.0f})" for median, low, high in stats]
-        print(f"| {env_label(env)} | {method} | {len(rows[env, method])} | " + " | ".join(cells) + " |")
+        name = f"{algo.upper()} {method}" if len(algos) > 1 else method
+        print(f"| {env_label(env)} | {name} | {len(rows[algo, env, method])} | " + " | ".join(cells) + " |")
 
 
 if __name__ == "__main__":

@@ -177,6 +177,7 @@ collect)
         table "$OUT/mujoco" --digits 1 > "$TAB/mujoco.md"
         table "$OUT/mujoco" --budget > "$TAB/mujoco_budget.md"
         $PY docs/results/speed.py "$OUT/mujoco" --x timesteps --at 0,60000,120000,180000,240000 > "$TAB/mujoco_speed.md"
+        $PY docs/results/contributions.py "$OUT/mujoco" --epsilon 0.05 > "$TAB/mujoco_contributions.md"
     fi
     $PY docs/results/fill_results.py
     ;;
