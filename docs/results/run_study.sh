@@ -159,6 +159,7 @@ collect)
         table "$OUT/mpe" "$OUT/l2" --methods adama --labels "AdaMa (l = 0.01),AdaMa (l = 0.02)" --env gt,cn \
             > "$TAB/l2.md"
         table "$OUT/l2" --budget --env gt,cn > "$TAB/l2_budget.md"
+        $PY docs/results/auto_m.py "$OUT/l2" > "$TAB/l2_auto_m.md"
         plot curves --input "$OUT/mpe" --input "$OUT/l2" --methods adama \
             --labels "AdaMa (l = 0.01),AdaMa (l = 0.02)" --output "$FIG/l2" --env gt,cn
     fi
