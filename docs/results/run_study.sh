@@ -154,6 +154,7 @@ collect)
         plot critic-contribution --input "$OUT/m_auto" --output "$FIG/m" --m 40,50,60
         [ -f "$OUT/m_40/summary.csv" ] && $PY docs/results/contributions.py "$OUT/m_40" > "$TAB/contributions_m40.md"
         table "${m_inputs[@]}" --labels "$labels" > "$TAB/m.md"
+        table "${m_inputs[@]}" --budget > "$TAB/m_budget.md"
     fi
     if [ -f "$OUT/l2/summary.csv" ]; then
         table "$OUT/mpe" "$OUT/l2" --methods adama --labels "AdaMa (l = 0.01),AdaMa (l = 0.02)" --env gt,cn \
