@@ -40,3 +40,18 @@ def test_fill_replaces_only_marked_blocks_whose_table_exists(tmp_path):
         == "x\n<!-- table: a.md -->\n| new |\n<!-- end table -->\ny\n<!-- table: b.md -->\nkept\n<!-- end table -->\n"
     )
     assert missing == ["b.md"]
+
+
+def test_envs_sort_in_the_papers_order_then_by_id():
+    from sb3_adama.experiments.config import env_sort_key
+
+    envs = ["sb3_adama/Ant-4x2-v0", "sb3_adama/Clustering-v0", "mpe2.simple_spread_v3", "sb3_adama/GoingTogether-v0"]
+    envs += ["sb3_adama/PredatorPrey-v0", "sb3_adama/CooperativeNavigation-v0"]
+    assert sorted(envs, key=env_sort_key) == [
+        "sb3_adama/GoingTogether-v0",
+        "sb3_adama/CooperativeNavigation-v0",
+        "sb3_adama/PredatorPrey-v0",
+        "sb3_adama/Clustering-v0",
+        "mpe2.simple_spread_v3",
+        "sb3_adama/Ant-4x2-v0",
+    ]

@@ -13,7 +13,7 @@ import pathlib
 
 import numpy as np
 
-from sb3_adama.experiments.config import env_label
+from sb3_adama.experiments.config import env_label, env_sort_key
 from sb3_adama.plot import read_scalars, run_folders
 
 PAPER_M = {
@@ -22,7 +22,6 @@ PAPER_M = {
     "sb3_adama/PredatorPrey-v0": 50,
     "sb3_adama/Clustering-v0": 80,
 }
-ENV_ORDER = list(PAPER_M)
 
 
 def main() -> None:
@@ -42,9 +41,11 @@ def main() -> None:
         rows.setdefault((settings["env"], settings["method"]), []).append(
             (float(scalars["adama/m"][1][-1]), float(np.mean(late["lr/critic"])), float(np.mean(late["lr/actor_norm"])))
         )
-    print("| env | method | seeds | m chosen (mean; min–max) | the paper's m | mean l_c, last 80% | mean ‖l_a‖, last 80% |")
+    print(
+        "| env | method | seeds | m chosen (mean; min–max) | the paper's m | mean l_c, last 80% | mean ‖l_a‖, last 80% |"
+    )
     print("|---|---|---:|---:|---:|---:|---:|")
-    order = sorted(rows, key=lambda key: (ENV_ORDER.index(key[0]) if key[0] in ENV_ORDER else 99, key))
+    order = sorted(rows, key=lambda key: (env_sort_key(key[0]), key))
     for env, method in order:
         values = np.array(rows[env, method])
         m = values[:, 0]

@@ -15,12 +15,11 @@ import pathlib
 
 import numpy as np
 
-from sb3_adama.experiments.config import env_label
+from sb3_adama.experiments.config import env_label, env_sort_key
 from sb3_adama.plot import read_scalars, run_folders
 
 # Phases as fractions of the run's logged updates; the study's MPE runs anneal exploration over their first 20%.
 PHASES = ((0.0, 0.05), (0.05, 0.2), (0.2, 0.6), (0.6, 1.0))
-ENV_ORDER = ("GT", "CN", "PP", "CL")
 
 
 def phase_stats(ratio: np.ndarray, epsilon: float) -> list[tuple[float, float, float]]:
@@ -58,9 +57,7 @@ def main() -> None:
     algos = {algo for algo, _, _ in rows}
     print("| env | method | seeds | " + " | ".join(names) + " |")
     print("|---|---|---:|" + "---:|" * len(names))
-    order = sorted(
-        rows, key=lambda key: (ENV_ORDER.index(env_label(key[1])) if env_label(key[1]) in ENV_ORDER else 9, key)
-    )
+    order = sorted(rows, key=lambda key: (env_sort_key(key[1]), key))
     for algo, env, method in order:
         stats = np.median(np.array(rows[algo, env, method]), axis=0)  # (phase, stat) over seeds
         cells = [f"{median:.3g} ({100 * low:.0f} / {100 * high:.0f})" for median, low, high in stats]

@@ -16,10 +16,8 @@ import pathlib
 
 import numpy as np
 
-from sb3_adama.experiments.config import env_label
+from sb3_adama.experiments.config import env_label, env_sort_key
 from sb3_adama.plot import read_scalars, run_folders
-
-ENV_ORDER = ("GT", "CN", "PP", "CL")
 
 
 def relative_differences(first: dict, second: dict, prefix: str) -> np.ndarray:
@@ -59,7 +57,7 @@ def main() -> None:
     print(f"Relative difference between {args.second} and {args.first}, paired by seed and update\n")
     print("| env | seeds | actor contribution: median | 99th pct | max | actor rate: median | 99th pct | max |")
     print("|---|---:|---:|---:|---:|---:|---:|---:|")
-    order = sorted(stats, key=lambda e: (ENV_ORDER.index(env_label(e)) if env_label(e) in ENV_ORDER else 9, e))
+    order = sorted(stats, key=env_sort_key)
     for env in order:
         cells = []
         for kind in ("contribution", "rate"):

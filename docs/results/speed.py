@@ -14,11 +14,9 @@ import pathlib
 
 import numpy as np
 
-from sb3_adama.experiments.config import env_label
+from sb3_adama.experiments.config import env_label, env_sort_key
 from sb3_adama.experiments.methods import METHODS
 from sb3_adama.plot import learning_curves, load_results
-
-ENV_ORDER = ("GT", "CN", "PP", "CL")
 
 
 def at_points(curve: dict[str, np.ndarray], points: list[float]) -> list[tuple[float, float]]:
@@ -40,7 +38,7 @@ def main() -> None:
     algos = list(dict.fromkeys(row["algo"] for row in rows))
     for algo in algos:
         curves = learning_curves([row for row in rows if row["algo"] == algo], args.x)
-        envs = sorted({env for env, _ in curves}, key=_env_key)
+        envs = sorted({env for env, _ in curves}, key=env_sort_key)
         for env in envs:
             table = [(method, curve) for (e, method), curve in sorted(curves.items()) if e == env]
             table = [(m, c) for m, c in table if methods is None or m in methods]
@@ -55,10 +53,6 @@ def main() -> None:
                 cells = [f"{value:.2f}" for _, value in at_points(curve, points)]
                 print(f"| {label.replace('|', chr(92) + '|')} | " + " | ".join(cells) + " |")
             print()
-
-
-def _env_key(env: str) -> tuple[int, str]:
-    return (ENV_ORDER.index(env_label(env)) if env_label(env) in ENV_ORDER else len(ENV_ORDER), env)
 
 
 if __name__ == "__main__":

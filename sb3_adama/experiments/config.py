@@ -110,6 +110,14 @@ def env_label(env_id: str) -> str:
     return env_id.split("/", 1)[-1]
 
 
+def env_sort_key(env_id: str) -> tuple[int, str]:
+    """Sorts the paper's MPE scenarios first, in its order (GT, CN, PP, CL), then every other env by id."""
+    from sb3_adama.envs.mpe import SCENARIOS
+
+    ids = [entry[2] for entry in SCENARIOS.values()]
+    return (ids.index(env_id), "") if env_id in ids else (len(ids), env_id)
+
+
 def is_mpe(env_id: str) -> bool:
     from sb3_adama.envs.mpe import SCENARIOS
 
