@@ -50,10 +50,9 @@ def main() -> None:
             continue
         first = read_scalars(run_dir, ["adama/actor_contribution/", "lr/actor/"])
         second = read_scalars(partner, ["adama/actor_contribution/", "lr/actor/"])
-        by_env = stats.setdefault(env, {"contribution": [], "rate": [], "seeds": []})
+        by_env = stats.setdefault(env, {"contribution": [], "rate": []})
         by_env["contribution"].append(relative_differences(first, second, "adama/actor_contribution/"))
         by_env["rate"].append(relative_differences(first, second, "lr/actor/"))
-        by_env["seeds"].append(np.array([seed]))
     print(f"Relative difference between {args.second} and {args.first}, paired by seed and update\n")
     print("| env | seeds | actor contribution: median | 99th pct | max | actor rate: median | 99th pct | max |")
     print("|---|---:|---:|---:|---:|---:|---:|---:|")
@@ -63,7 +62,7 @@ def main() -> None:
         for kind in ("contribution", "rate"):
             values = np.concatenate(stats[env][kind])
             cells += [f"{q:.1e}" for q in (np.median(values), np.percentile(values, 99), values.max())]
-        print(f"| {env_label(env)} | {len(stats[env]['seeds'])} | " + " | ".join(cells) + " |")
+        print(f"| {env_label(env)} | {len(stats[env]['contribution'])} | " + " | ".join(cells) + " |")
 
 
 if __name__ == "__main__":
