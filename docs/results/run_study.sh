@@ -4,6 +4,7 @@
 # per-run summaries (runs/study/*/summary.csv, trials.csv) are copied to docs/results/ when published.
 #
 #   bash docs/results/run_study.sh grid        # Fixed-lr grid search, 4 x 4 pairs, per MPE scenario
+#   bash docs/results/run_study.sh adam_grid   # grid-tuned Adam: 4 x 4 pairs of fixed l_c and ||l_a|| with Adam
 #   bash docs/results/run_study.sh mpe         # the paper's methods and Adam, 5 seeds, 4 scenarios
 #   bash docs/results/run_study.sh tanh        # Adaptive l_a direction, order 1 vs 2, with a smooth (tanh) critic
 #   bash docs/results/run_study.sh m           # predator-prey, m = 40, 50, 60, auto
@@ -23,6 +24,7 @@ PY=.venv/bin/python
 CONF=docs/results/study_maddpg.yml
 OUT=runs/study
 GRID_LRS=0.001,0.004,0.007,0.01
+ADAM_GRID_LRS=0.001,0.003,0.01,0.03
 declare -A STEPS=([gt]=100000 [cn]=60000 [pp]=200000 [cl]=100000)
 if [ "${FULL:-0}" = 1 ]; then
     budget() { echo ""; }
@@ -44,6 +46,15 @@ grid)
         $PY -m sb3_adama.experiments grid --env "$env" --conf-file "$CONF" --critic-lrs "$GRID_LRS" \
             --actor-lr-norms "$GRID_LRS" $(budget "$env") "${NENVS[@]}" --hyperparams "$EXPLORE" --workers 2 \
             --output "$OUT/grid" --write-config "$CONF" --no-progress-bar
+    done
+    ;;
+adam_grid)
+    # Grid-tuned Adam (issue 15): fixed l_c and ||l_a|| with Adam, 4 x 4 pairs on a half-decade log grid that
+    # holds the practitioner's Adam at 0.01 per network (l_c = 0.01, ||l_a|| = 0.01 sqrt(N) = 0.014 to 0.028).
+    for env in gt cn pp cl; do
+        $PY -m sb3_adama.experiments grid --env "$env" --conf-file "$CONF" --method adam_fixed \
+            --critic-lrs "$ADAM_GRID_LRS" --actor-lr-norms "$ADAM_GRID_LRS" $(budget "$env") "${NENVS[@]}" \
+            --hyperparams "$EXPLORE" --workers "${WORKERS:-2}" --output "$OUT/adam_grid" --no-progress-bar
     done
     ;;
 mpe)

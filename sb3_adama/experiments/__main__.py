@@ -234,8 +234,8 @@ def _grid(args: argparse.Namespace) -> int:
     method = get_method(args.method)
     if method.alias not in ("fixed", "adaptive_direction") or method.rate is not None:
         raise ValueError(
-            f"--method {args.method!r} does not run on fixed l_c and ||l_a||: use fixed, adagrad, rmsprop, sgd or "
-            "adaptive_direction."
+            f"--method {args.method!r} does not run on fixed l_c and ||l_a||: use fixed, adam_fixed, adagrad, rmsprop, "
+            "sgd or adaptive_direction."
         )
     if args.seeds < 1:
         raise ValueError(f"--seeds must be >= 1, got {args.seeds}.")

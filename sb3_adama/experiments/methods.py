@@ -165,6 +165,15 @@ METHODS: dict[str, Method] = {
             description="Adam at l_c = l_a_i = 0.01 for every network, what practitioners use (BenchMARL).",
         ),
         Method(
+            "adam_fixed",
+            "Adam (tuned)",
+            "fixed",
+            {},
+            "Adam",
+            description="Adam at the entry's fixed l_c and ||l_a||, each actor at ||l_a|| / sqrt(N): with a grid "
+            "search's pair, the tuned Adam a practitioner with compute would run.",
+        ),
+        Method(
             "adama_adam",
             "AdaMa on Adam",
             "adama",
