@@ -1,6 +1,7 @@
 """Steps per second of the MPE scenarios' two faces, as ratios to mpe2's simple_spread measured in the same run.
 
-The reference is ``mpe2.simple_spread_v3.parallel_env(N=4, continuous_actions=True)``. Every env is stepped with
+The reference is mpe2's ``simple_spread_v4.parallel_env(N=4, continuous_actions=True)`` (``simple_spread_v3`` on
+mpe2 1.1, whichever is installed). Every env is stepped with
 random actions drawn beforehand (so that sampling is not timed for any of them) and reset whenever its episode
 ends (so resets are timed for all of them). A vector env's rate counts each copy's step. Each rate is the best of
 ``--repeats`` rounds, the rounds interleaving all envs so that they share the machine's load alike.
@@ -12,6 +13,8 @@ ends (so resets are timed for all of them). A vector env's rate counts each copy
 from __future__ import annotations
 
 import argparse
+import importlib
+import importlib.util
 import os
 import platform
 import re
@@ -29,6 +32,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from sb3_adama.envs.mpe import SCENARIOS, make_vec_env  # noqa: E402
 
 SECTION = "## Environment speed"
+# mpe2 1.2 renamed simple_spread_v3 (mpe2 1.1) to simple_spread_v4: the same task.
+SPREAD = "mpe2.simple_spread_v4" if importlib.util.find_spec("mpe2.simple_spread_v4") else "mpe2.simple_spread_v3"
 TARGETS = {"PettingZoo": 10.0, "VecEnv": 200.0}  # issue 4: the faces' required ratios to mpe2
 
 
@@ -74,13 +79,12 @@ def rate(run: Callable[[int], int], seconds: float) -> float:
 
 
 def measure(args: argparse.Namespace) -> tuple[float, list[tuple[str, str, int, float]]]:
-    from mpe2 import simple_spread_v3
-
+    simple_spread = importlib.import_module(SPREAD)
     rng = np.random.default_rng(0)
-    reference = parallel_stepper(simple_spread_v3.parallel_env(N=4, continuous_actions=True), rng, low=0.0)
+    reference = parallel_stepper(simple_spread.parallel_env(N=4, continuous_actions=True), rng, low=0.0)
     rows: list[tuple[str, str, int, Callable[[int], int]]] = []
     for name in args.scenarios:
-        module = SCENARIOS[name][0]
+        module = SCENARIOS[name].module
         rows.append((name, "PettingZoo", 1, parallel_stepper(module.parallel_env(), rng, low=-1.0)))
         for n_envs in args.n_envs:
             rows.append((name, "VecEnv", n_envs, vec_stepper(make_vec_env(name, n_envs, seed=0), rng)))
@@ -99,7 +103,7 @@ def table(reference: float, rows: list[tuple[str, str, int, float]]) -> str:
     lines = [
         "| env | face | copies | steps/s | × mpe2 | required |",
         "|---|---|---:|---:|---:|---:|",
-        f"| mpe2 `simple_spread_v3` (N=4, continuous) | PettingZoo | 1 | {reference:,.0f} | 1.0 | reference |",
+        f"| mpe2 `{SPREAD.split('.')[1]}` (N=4, continuous) | PettingZoo | 1 | {reference:,.0f} | 1.0 | reference |",
     ]
     for name, face, n_envs, steps in rows:
         ratio = steps / reference
@@ -149,7 +153,8 @@ def main() -> None:
         body = (
             "Steps per second of the four MPE scenarios (`sb3_adama.envs.mpe`) through their PettingZoo face "
             "(`<scenario>.parallel_env()`, one copy) and their SB3 vector env (`make_vec_env(name, n)`, counting "
-            "each copy's step), as ratios to mpe2's `simple_spread_v3.parallel_env(N=4, continuous_actions=True)` "
+            f"each copy's step), as ratios to mpe2's `{SPREAD.split('.')[1]}.parallel_env(N=4, "
+            "continuous_actions=True)` "
             "measured in the same run. Random actions are drawn beforehand for every env; resets are included. "
             f"Best of {args.repeats} interleaved rounds of {args.seconds:g} s each.\n\n"
             f"```\n{command}\n```\n\n{result}\n\nMeasured on: {machine}."

@@ -2,16 +2,18 @@
 
 import argparse
 import ast
-import importlib
 import json
 import pathlib
 import sys
 from typing import Any
 
-import gymnasium as gym
+import numpy as np
 import torch as th
-from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 
+from sb3_adama.envs.registry import make_env
+
+# Evaluation episodes are reset from this seed on, whatever the training seed (as the experiment runner's).
+EVAL_SEED = 10_000
 OPTIMIZERS = {"adam": th.optim.Adam, "sgd": th.optim.SGD, "rmsprop": th.optim.RMSprop, "adagrad": th.optim.Adagrad}
 
 
@@ -29,41 +31,51 @@ def parse_key_values(pairs: list[str] | None) -> dict[str, Any]:
     return out
 
 
-def make_env(env_id: str, n_envs: int, seed: int | None, env_kwargs: dict[str, Any]) -> VecEnv:
+def episode_returns(env_id: str, env_kwargs: dict[str, Any], episodes: int, seed: int, act: Any) -> np.ndarray:
     """
-    A vector env for ``env_id``: a registered Gymnasium id (``sb3_adama/GoingTogether-v0``, ``Pendulum-v1``),
-    or the import path of a PettingZoo module with ``parallel_env`` (``mpe2.simple_spread_v3``), wrapped in
-    ``JointActionWrapper``. The package's own MPE scenarios are stepped as one batched vector env.
+    Team returns of ``episodes`` episodes, episode i reset with seed ``seed + i``, so that two calls play the same
+    episodes.
+
+    :param act: ``act(observation, rng) -> action``, for a batch of one observation
     """
-    import sb3_adama  # noqa: F401  (registers the package's env ids)
-    from sb3_adama.envs import JointActionWrapper
-    from sb3_adama.envs.mpe import SCENARIOS, make_vec_env, scenario_name
+    env = make_env(env_id, 1, None, dict(env_kwargs))
+    env.action_space.seed(seed)
+    rng = np.random.default_rng(seed)
+    returns = []
+    try:
+        for episode in range(episodes):
+            env.seed(seed + episode)
+            obs, total, done = env.reset(), 0.0, False
+            while not done:
+                obs, reward, dones, _ = env.step(act(obs, rng))
+                total += float(reward[0])
+                done = bool(dones[0])
+            returns.append(total)
+    finally:
+        env.close()
+    return np.asarray(returns)
 
-    if env_id in {entry[2] for entry in SCENARIOS.values()}:
-        return make_vec_env(scenario_name(env_id), n_envs, seed=seed, **env_kwargs)
-    if gym.envs.registry.get(env_id) is not None:
 
-        def factory() -> gym.Env:
-            return gym.make(env_id, **env_kwargs)
+def report_against_random(model: Any, args: argparse.Namespace, env_kwargs: dict[str, Any]) -> str:
+    """The trained policy's mean return next to random actions' on the same episodes, and where the curves are."""
+    low, high = model.action_space.low, model.action_space.high
+    trained = episode_returns(
+        args.env, env_kwargs, args.eval_episodes, EVAL_SEED, lambda obs, rng: model.predict(obs, deterministic=True)[0]
+    )
+    random = episode_returns(
+        args.env, env_kwargs, args.eval_episodes, EVAL_SEED, lambda obs, rng: rng.uniform(low, high, (1, *low.shape))
+    )
 
-    else:
-        try:
-            module = importlib.import_module(env_id)
-        except ImportError as error:
-            raise ValueError(
-                f"{env_id!r} is neither a registered Gymnasium id nor an importable PettingZoo module "
-                f"({error}). Examples: sb3_adama/GoingTogether-v0, mpe2.simple_spread_v3."
-            ) from error
-        if not hasattr(module, "parallel_env"):
-            raise ValueError(f"Module {env_id!r} has no `parallel_env` function: pass a PettingZoo env module.")
+    def summary(returns: np.ndarray) -> str:
+        stderr = returns.std(ddof=1) / np.sqrt(len(returns)) if len(returns) > 1 else 0.0
+        return f"{returns.mean():.2f} ± {stderr:.2f}"
 
-        def factory() -> gym.Env:
-            return JointActionWrapper(module.parallel_env(**env_kwargs))
-
-    vec_env = DummyVecEnv([factory] * n_envs)
-    if seed is not None:
-        vec_env.seed(seed)
-    return vec_env
+    verdict = "above" if trained.mean() > random.mean() else "NOT above"
+    return (
+        f"Mean return over {args.eval_episodes} evaluation episodes (± standard error): trained policy "
+        f"{summary(trained)}, random actions {summary(random)} on the same episodes: the policy is {verdict} "
+        f"random.\nLearning curves and learning rates: tensorboard --logdir {pathlib.Path(args.output) / 'tb'}"
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -72,7 +84,11 @@ def build_parser() -> argparse.ArgumentParser:
         description="Train MADDPG (rates from AdaMa by default) on a cooperative multi-agent env. Writes "
         "OUTPUT/model.zip, OUTPUT/config.json and tensorboard logs under OUTPUT/tb/.",
     )
-    parser.add_argument("--env", default="sb3_adama/GoingTogether-v0", help="Gymnasium id or PettingZoo module path")
+    parser.add_argument(
+        "--env",
+        default="sb3_adama/GoingTogether-v0",
+        help="a Gymnasium id, a PettingZoo registry id (mpe/simple_spread-v4) or module path (mpe2.simple_spread_v4)",
+    )
     parser.add_argument("--env-kwargs", nargs="*", metavar="KEY=VALUE", help="arguments of the env")
     parser.add_argument("--n-envs", type=int, default=1, help="number of env copies stepped together")
     parser.add_argument("--timesteps", type=int, default=30_000, help="env steps to train for (all copies counted)")
@@ -83,32 +99,47 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--optimizer", choices=sorted(OPTIMIZERS), default="adam")
     parser.add_argument("--hyperparams", nargs="*", metavar="KEY=VALUE", help="other MADDPG arguments, e.g. gamma=0.96")
     parser.add_argument("--output", default="runs/train", help="directory for the model, its config and logs")
+    parser.add_argument(
+        "--eval-episodes",
+        type=int,
+        default=10,
+        help="after training, print the policy's mean return over this many episodes next to random actions' on "
+        "the same episodes (0: skip; default: %(default)s)",
+    )
     parser.add_argument("--device", default="auto")
     parser.add_argument("--no-progress-bar", action="store_true", help="hide the progress bar")
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
     from sb3_adama import MADDPG
 
-    output = pathlib.Path(args.output)
+    try:
+        # Bad input (an unknown env, a bad argument) is reported before anything is written.
+        hyperparams = parse_key_values(args.hyperparams)
+        policy_kwargs = dict(hyperparams.pop("policy_kwargs", {}), optimizer_class=OPTIMIZERS[args.optimizer])
+        if args.eval_episodes < 0:
+            raise ValueError(f"--eval-episodes must be >= 0, got {args.eval_episodes}.")
+        env_kwargs = parse_key_values(args.env_kwargs)
+        env = make_env(args.env, args.n_envs, args.seed, env_kwargs)
+        output = pathlib.Path(args.output)
+        model = MADDPG(
+            "MlpPolicy",
+            env,
+            learning_rate=args.learning_rate,
+            lr_controller=args.lr_controller,
+            lr_controller_kwargs=parse_key_values(args.lr_controller_kwargs) or None,
+            policy_kwargs=policy_kwargs,
+            tensorboard_log=str(output / "tb"),
+            seed=args.seed,
+            device=args.device,
+            **hyperparams,
+        )
+    except (ValueError, TypeError) as error:
+        parser.exit(2, f"{parser.prog}: error: {error}\n")
     output.mkdir(parents=True, exist_ok=True)
-    hyperparams = parse_key_values(args.hyperparams)
-    policy_kwargs = dict(hyperparams.pop("policy_kwargs", {}), optimizer_class=OPTIMIZERS[args.optimizer])
-    env = make_env(args.env, args.n_envs, args.seed, parse_key_values(args.env_kwargs))
-    model = MADDPG(
-        "MlpPolicy",
-        env,
-        learning_rate=args.learning_rate,
-        lr_controller=args.lr_controller,
-        lr_controller_kwargs=parse_key_values(args.lr_controller_kwargs) or None,
-        policy_kwargs=policy_kwargs,
-        tensorboard_log=str(output / "tb"),
-        seed=args.seed,
-        device=args.device,
-        **hyperparams,
-    )
     config = {key: value for key, value in vars(args).items()}
     (output / "config.json").write_text(json.dumps(config, indent=2))
     from sb3_adama.common.callbacks import LearningRateLogger
@@ -116,6 +147,8 @@ def main(argv: list[str] | None = None) -> int:
     model.learn(args.timesteps, callback=LearningRateLogger(), progress_bar=not args.no_progress_bar)
     model.save(output / "model.zip")
     print(f"Saved the model to {output / 'model.zip'}; tensorboard logs in {output / 'tb'}", file=sys.stderr)
+    if args.eval_episodes > 0:
+        print(report_against_random(model, args, env_kwargs))
     return 0
 
 

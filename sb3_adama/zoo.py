@@ -142,6 +142,23 @@ def convert_lr_controller_params(params: dict[str, Any]) -> dict[str, Any]:
     return {"lr_controller": alias, "lr_controller_kwargs": params}
 
 
+def _resolve_env_argument(args: list[str]) -> list[str]:
+    """
+    ``--env NAME`` of rl-zoo's train and enjoy, resolved as every tool of the package resolves env names (see
+    :mod:`sb3_adama.envs.registry`): a PettingZoo registry id or module path is registered as a Gymnasium id of the
+    same name (rl-zoo only knows ``gym.make``), and the name becomes the canonical one, which is the config's key.
+    """
+    from sb3_adama.envs.registry import register_gymnasium_id
+
+    args = list(args)
+    for index, arg in enumerate(args):
+        if arg == "--env" and index + 1 < len(args):
+            args[index + 1] = register_gymnasium_id(args[index + 1])
+        elif arg.startswith("--env="):
+            args[index] = "--env=" + register_gymnasium_id(arg.split("=", 1)[1])
+    return args
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run rl-zoo's script ``argv[0]`` with the remaining arguments, after :func:`register`."""
     argv = list(sys.argv[1:] if argv is None else argv)
@@ -162,6 +179,12 @@ def main(argv: list[str] | None = None) -> int:
         elif not wants_help and not any(arg in ("-P", "--progress") for arg in rest):
             rest = ["-P", *rest]
     register()
+    if script in ("train", "enjoy"):
+        try:
+            rest = _resolve_env_argument(rest)
+        except ValueError as error:
+            print(f"python -m sb3_adama.zoo {script}: error: {error}", file=sys.stderr)
+            return 2
     module_name, function = SCRIPTS[script]
     run = getattr(importlib.import_module(module_name), function)
     sys.argv = [f"python -m sb3_adama.zoo {script}", *rest]

@@ -10,6 +10,7 @@ import time
 import numpy as np
 import pytest
 import torch as th
+from toy_envs import installed_simple_spread
 
 from sb3_adama import AdaMa, FixedLR
 from sb3_adama.experiments import METHODS, plan_runs, run_experiments
@@ -42,11 +43,12 @@ def test_methods_follow_section_4_1(tmp_path):
     # "Except AdaGrad, all other methods use SGD optimizer without momentum"; RMSprop and the Adam baselines aside.
     assert optimizers.pop("adagrad") is th.optim.Adagrad and optimizers.pop("rmsprop") is th.optim.RMSprop
     assert optimizers.pop("adam") is th.optim.Adam and optimizers.pop("adama_adam") is th.optim.Adam
+    assert optimizers.pop("adam_fixed") is th.optim.Adam
     assert set(optimizers.values()) == {th.optim.SGD}
     assert all(model.policy.critic_optimizer.defaults.get("momentum", 0) == 0 for model in models.values())
     controllers = {name: model.lr_controller for name, model in models.items()}
     # Fixed lr, AdaGrad (its initial rates), RMSprop and SGD: Table 1's grid-searched rates, ||l_a|| / sqrt(N) each.
-    for name in ("fixed", "adagrad", "rmsprop", "sgd"):
+    for name in ("fixed", "adagrad", "rmsprop", "sgd", "adam_fixed"):
         assert isinstance(controllers[name], FixedLR) and controllers[name].critic_lr == 8e-3
         np.testing.assert_allclose(controllers[name].actor_lrs, [3e-3 / np.sqrt(2)] * 2)
     for name, order in (("adama", 1), ("adama_2nd", 2), ("adama_lookahead", "lookahead")):
@@ -168,7 +170,8 @@ def test_bad_input_names_the_fix(tmp_path, capsys):
 def test_a_pettingzoo_module_is_an_env_for_the_runner():
     from sb3_adama.experiments.config import resolve_env_id
 
-    assert resolve_env_id("mpe2.simple_spread_v3") == "mpe2.simple_spread_v3"
+    spread = installed_simple_spread()
+    assert resolve_env_id(spread) == spread
     assert resolve_env_id("gt") == "sb3_adama/GoingTogether-v0"
-    with pytest.raises(ValueError, match="PettingZoo module"):
+    with pytest.raises(ValueError, match="module with parallel_env"):
         resolve_env_id("mpe2.no_such_module")

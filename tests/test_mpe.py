@@ -26,7 +26,7 @@ from sb3_adama.envs.mpe import (
 )
 
 NAMES = list(SCENARIOS)
-MODULES = {name: entry[0] for name, entry in SCENARIOS.items()}
+MODULES = {name: scenario.module for name, scenario in SCENARIOS.items()}
 # Table 1 of the paper, and the agents of Section 4.1.
 HORIZONS = {"going_together": 10, "cooperative_navigation": 6, "predator_prey": 20, "clustering": 10}
 N_AGENTS = {"going_together": 2, "cooperative_navigation": 4, "predator_prey": 4, "clustering": 8}
@@ -383,10 +383,11 @@ def test_bad_arguments_are_rejected():
 def test_registration():
     register_mpe_envs()
     register_mpe_envs()  # idempotent
-    for name, (_, _, env_id, _) in SCENARIOS.items():
+    for name, scenario in SCENARIOS.items():
+        env_id = scenario.gym_id
         assert gym.spec(env_id).entry_point == f"sb3_adama.envs.mpe.registration:make_{name}"
-    for name, (_, _, env_id, _) in SCENARIOS.items():
-        env = gym.make(env_id, horizon=3)
+    for name, scenario in SCENARIOS.items():
+        env = gym.make(scenario.gym_id, horizon=3)
         vec_env = make_vec_env(name, 1, horizon=3)
         assert env.observation_space == vec_env.observation_space
         assert env.action_space == vec_env.action_space

@@ -1,10 +1,15 @@
 """The README's training command: ``python -m sb3_adama.train``."""
 
 import json
+import re
+import subprocess
+import sys
 
 import pytest
+from toy_envs import installed_simple_spread
 
 from sb3_adama import MADDPG
+from sb3_adama.envs.registry import resolve_env_id
 from sb3_adama.train import main, parse_key_values
 
 
@@ -22,9 +27,18 @@ def test_train_writes_model_config_and_tensorboard_logs(tmp_path):
     assert any((out / "tb").rglob("events.out.tfevents.*"))
 
 
-def test_train_on_a_pettingzoo_module(tmp_path):
+@pytest.mark.parametrize("name", ["module", "registry id"])
+def test_train_on_a_pettingzoo_module_or_registry_id(name, tmp_path):
+    env = installed_simple_spread()
+    if name == "registry id":
+        import pettingzoo
+
+        # mpe2 1.2 registers mpe/simple_spread-v4 in PettingZoo's registry (1.28); elsewhere the same id is found as
+        # the module mpe2.simple_spread_v<N>.
+        env = "mpe/simple_spread-v" + env.rsplit("_v", 1)[1]
+        assert hasattr(pettingzoo, "parallel_registry") or resolve_env_id(env) == env
     code = main([
-        "--env", "mpe2.simple_spread_v3", "--env-kwargs", "N=2", "continuous_actions=True", "max_cycles=10",
+        "--env", env, "--eval-episodes", "2", "--env-kwargs", "N=2", "continuous_actions=True", "max_cycles=10",
         "--timesteps", "200", "--output", str(tmp_path), "--hyperparams", "learning_starts=50", "batch_size=16",
         "--lr-controller", "fixed", "--no-progress-bar",
     ])
@@ -36,5 +50,37 @@ def test_bad_arguments():
     assert parse_key_values(["m=50", "order='lookahead'", "name=word"]) == {"m": 50, "order": "lookahead", "name": "word"}
     with pytest.raises(ValueError, match="key=value"):
         parse_key_values(["m"])
-    with pytest.raises(ValueError, match="neither a registered Gymnasium id nor an importable"):
-        main(["--env", "no_such_env_anywhere", "--timesteps", "10"])
+
+
+def test_an_unknown_env_is_one_message_with_the_forms_and_the_closest_names(tmp_path):
+    # As a user runs it: no traceback, a non-zero exit, nothing written.
+    spread = installed_simple_spread()
+    misspelt = spread.replace("spread", "spred")
+    commands = [
+        ["sb3_adama.train", "--output", str(tmp_path / "out")],
+        ["sb3_adama.experiments", "run", "--output", str(tmp_path / "out")],
+        ["sb3_adama.zoo", "train", "--algo", "maddpg"],
+    ]
+    for command in commands:
+        result = subprocess.run(
+            [sys.executable, "-m", *command, "--env", misspelt], capture_output=True, text=True, timeout=120, cwd=tmp_path
+        )
+        assert result.returncode != 0, command
+        assert "Traceback" not in result.stderr, result.stderr
+        for form in ("Gymnasium id", "PettingZoo registry id", "module with parallel_env"):
+            assert form in result.stderr, (command, result.stderr)
+        assert spread in result.stderr.split("Closest known names:")[1]
+        assert not (tmp_path / "out").exists() and not (tmp_path / "logs").exists()
+
+
+def test_train_prints_the_policys_return_next_to_random_actions(tmp_path, capsys):
+    code = main([
+        "--env", "gt", "--timesteps", "3000", "--output", str(tmp_path), "--hyperparams", "learning_starts=500",
+        "--lr-controller", "fixed", "--no-progress-bar", "--eval-episodes", "20",
+    ])  # fmt: skip
+    assert code == 0
+    out = capsys.readouterr().out
+    found = re.findall(r"(?:trained policy|random actions) (\S+) ± \S+", out)
+    trained, random = (float(value) for value in found)
+    assert trained > random  # going together is learnt in a few thousand steps (test_learning.py)
+    assert "policy is above random" in out and f"tensorboard --logdir {tmp_path / 'tb'}" in out

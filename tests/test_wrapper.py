@@ -1,3 +1,4 @@
+import importlib
 import warnings
 
 import gymnasium as gym
@@ -7,7 +8,7 @@ from gymnasium import spaces
 from gymnasium.utils.env_checker import check_env as gym_check_env
 from pettingzoo.utils.conversions import parallel_to_aec
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
-from toy_envs import ToyTeamEnv, make_toy_env
+from toy_envs import InfoReusingEnv, ToyTeamEnv, installed_simple_spread, make_toy_env
 
 from sb3_adama import JointActionWrapper
 
@@ -83,10 +84,10 @@ def test_append_state_puts_global_state_after_observations():
 
 
 def test_non_unit_action_box_is_kept_for_sb3_to_rescale():
-    # mpe2's continuous actions are Box(0, 1, (5,)).
-    from mpe2 import simple_spread_v3
+    # mpe2's continuous actions are Box(0, 1, (5,)), in simple_spread_v3 (mpe2 1.1) and _v4 (mpe2 1.2) alike.
+    simple_spread = importlib.import_module(installed_simple_spread())
 
-    env = JointActionWrapper(simple_spread_v3.parallel_env(N=3, continuous_actions=True))
+    env = JointActionWrapper(simple_spread.parallel_env(N=3, continuous_actions=True))
     assert env.action_space.shape == (15,)
     np.testing.assert_array_equal(env.action_space.low, 0.0)
     np.testing.assert_array_equal(env.action_space.high, 1.0)
@@ -194,3 +195,32 @@ def test_state_box_of_the_wrong_size_and_state_space_without_append_state_are_er
         env.reset(seed=0)
     with pytest.raises(ValueError, match="with append_state=True"):
         JointActionWrapper(ToyTeamEnv(), state_space=spaces.Box(-1.0, 1.0, (6,)))
+
+
+def test_infos_share_no_object_with_the_inner_envs_or_between_calls():
+    # The inner env hands out the same dicts at every call; Gymnasium's checker fails an env whose infos share an
+    # object, and a user who keeps an info must not see it change.
+    env = JointActionWrapper(InfoReusingEnv(n_agents=2))
+    _, first = env.reset(seed=0)
+    kept = first["agent_infos"]["agent_0"]["shared"]["counter"].copy()
+    _, _, _, _, second = env.step(env.action_space.sample())
+    assert first["agent_infos"]["agent_0"]["shared"]["counter"] == kept
+    assert second["agent_infos"]["agent_0"]["shared"]["counter"] == kept + 1
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # infinite observation bounds are reported as warnings, not errors
+        gym_check_env(JointActionWrapper(InfoReusingEnv(n_agents=2)), skip_render_check=True)
+
+
+def test_mpe2_simple_spread_of_the_installed_mpe2_passes_the_checkers():
+    simple_spread = importlib.import_module(installed_simple_spread())
+    env = JointActionWrapper(simple_spread.parallel_env(N=3, continuous_actions=True, max_cycles=25))
+    assert env.agent_layout["obs_slices"] == [[0, 18], [18, 36], [36, 54]]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        gym_check_env(env, skip_render_check=True)
+        sb3_check_env(JointActionWrapper(simple_spread.parallel_env(N=3, continuous_actions=True)), warn=False)
+    env.reset(seed=0)
+    for _ in range(25):
+        _, reward, terminated, truncated, info = env.step(env.action_space.sample())
+        assert np.isfinite(reward) and sorted(info["agent_rewards"]) == env.agents
+    assert truncated and not terminated

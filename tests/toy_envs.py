@@ -1,5 +1,7 @@
 """Small PettingZoo parallel envs for the tests: cheap, seeded, with configurable per-agent sizes."""
 
+import importlib
+import importlib.util
 from typing import Any
 
 import numpy as np
@@ -111,3 +113,30 @@ def make_toy_env(**kwargs: Any):
 
     append_state = kwargs.pop("append_state", False)
     return JointActionWrapper(ToyTeamEnv(**kwargs), append_state=append_state)
+
+
+def installed_simple_spread() -> str:
+    """mpe2's simple spread module, whichever version is installed: simple_spread_v4 (mpe2 1.2) or _v3 (mpe2 1.1)."""
+    for path in ("mpe2.simple_spread_v4", "mpe2.simple_spread_v3"):
+        if importlib.util.find_spec(path) is not None:
+            return path
+    raise ImportError("mpe2 has neither simple_spread_v4 nor simple_spread_v3: install the tests extra.")
+
+
+class InfoReusingEnv(ToyTeamEnv):
+    """ToyTeamEnv that hands out the same info dicts (and the same array inside them) at every call."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        self._shared = {"counter": np.zeros(1)}
+        self._infos = {agent: {"shared": self._shared} for agent in self.possible_agents}
+
+    def reset(self, seed: int | None = None, options: dict[str, Any] | None = None):
+        obs, _ = super().reset(seed=seed, options=options)
+        self._shared["counter"][:] = 0  # in place: the same array as before
+        return obs, self._infos
+
+    def step(self, actions):
+        obs, rewards, terminations, truncations, _ = super().step(actions)
+        self._shared["counter"] += 1
+        return obs, rewards, terminations, truncations, self._infos

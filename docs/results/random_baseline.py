@@ -14,9 +14,9 @@ import math
 
 import numpy as np
 
-from sb3_adama.experiments.config import env_label, load_entry, resolve_env_id, split_entry
+from sb3_adama.envs.registry import env_label, make_env, resolve_env_id
+from sb3_adama.experiments.config import load_entry, split_entry
 from sb3_adama.experiments.runner import EVAL_SEED
-from sb3_adama.train import make_env
 
 
 def random_returns(env_id: str, env_kwargs: dict, episodes: int, seed: int = EVAL_SEED) -> np.ndarray:

@@ -8,7 +8,7 @@
 #   bash docs/results/run_study.sh mpe         # the paper's methods and Adam, 5 seeds, 4 scenarios
 #   bash docs/results/run_study.sh tanh        # Adaptive l_a direction, order 1 vs 2, with a smooth (tanh) critic
 #   bash docs/results/run_study.sh m           # predator-prey, m = 40, 50, 60, auto
-#   bash docs/results/run_study.sh spread      # mpe2 simple_spread_v3 (N=3, 25 steps), 400k frames, 5 seeds
+#   bash docs/results/run_study.sh spread      # mpe2 simple spread (N=3, 25 steps), 400k frames, 5 seeds
 #   bash docs/results/run_study.sh mujoco      # HalfCheetah 2x3 and Ant 4x2: MADDPG and DOP x AdaMa, SGD, RMSprop
 #   bash docs/results/run_study.sh l2          # a diagnostic: AdaMa with the budget l = 0.02 instead of 0.01
 #   bash docs/results/run_study.sh collect     # the figures and tables of docs/RESULTS.md from the finished runs
@@ -37,6 +37,8 @@ else
 fi
 # Order 2 with the paper's ReLU critic is exactly order 1 (its action Hessian is zero): the `tanh` stage runs it
 # with a smooth critic, against order 1 with the same critic.
+# mpe2's simple spread: simple_spread_v3 up to mpe2 1.1, simple_spread_v4 from 1.2 on (the same task).
+SPREAD=$($PY -c 'import importlib.util as u; print("mpe2.simple_spread_v4" if u.find_spec("mpe2.simple_spread_v4") else "mpe2.simple_spread_v3")')
 PAPER_METHODS=adama,fixed,adaptive_direction,adaptive_direction_lookahead,adaptive_magnitude,adagrad
 PRACTICE_METHODS=adam,adama_adam
 
@@ -83,7 +85,7 @@ m)
     ;;
 spread)
     # 400k frames whatever FULL says: the budget of the peer's published result.
-    $PY -m sb3_adama.experiments run --env mpe2.simple_spread_v3 --conf-file "$CONF" --methods adama,adama_adam,adam \
+    $PY -m sb3_adama.experiments run --env "$SPREAD" --conf-file "$CONF" --methods adama,adama_adam,adam \
         --seeds 5 --timesteps 400000 "${NENVS[@]}" --hyperparams "$EXPLORE" --output "$OUT/spread" \
         --no-save-model --no-progress-bar
     ;;
@@ -128,7 +130,7 @@ collect)
     plot() { $PY -m sb3_adama.plot --formats png "$@" > /dev/null || true; }
     table() { $PY -m sb3_adama.experiments table "$@" || echo "(no finished run yet)"; }
     MPE=(--env gt,cn,pp,cl)
-    [ -f "$TAB/random.md" ] || $PY docs/results/random_baseline.py --env gt cn pp cl mpe2.simple_spread_v3 \
+    [ -f "$TAB/random.md" ] || $PY docs/results/random_baseline.py --env gt cn pp cl "$SPREAD" \
         --episodes 1000 > "$TAB/random.md"
     for env in GoingTogether CooperativeNavigation PredatorPrey Clustering; do
         grid="$OUT/grid/maddpg-sb3_adama-$env-v0-fixed-grid"

@@ -171,10 +171,11 @@ sb3_adama/Ant-4x2-v0:
     adaptive_direction: {<<: *ant-fixed, alpha: 0.99}
   callback: sb3_adama.common.callbacks.LearningRateLogger
 
-# Not in the paper: the bridge to a peer's published setting (issue 7). mpe2's simple_spread_v3 with N = 3,
+# Not in the paper: the bridge to a peer's published setting (issue 7). mpe2's simple_spread_v3 (mpe2 1.1; the same
+# task is simple_spread_v4 from mpe2 1.2 on, the entry after this one) with N = 3,
 # 25-step episodes and continuous actions (BenchMARL's MADDPG task); the team reward is the mean of the agents'
 # rewards, i.e. the mean per-agent return. Settings as the MPE entries above (Table 1's shared values).
-mpe2.simple_spread_v3:
+mpe2.simple_spread_v3: &simple-spread
   n_timesteps: 400000  # 1.6e4 episodes of 25 steps (BenchMARL's 400k frames)
   policy: MlpPolicy
   env_kwargs: {N: 3, max_cycles: 25, continuous_actions: true}
@@ -194,3 +195,7 @@ mpe2.simple_spread_v3:
   lr_controller_kwargs:
     adama: {l: 1.0e-2, m: auto, alpha: 0.99, epsilon: 0.1}
     fixed: {critic_lr: 1.0e-2, actor_lr_norm: 1.0e-2}
+
+# mpe2 1.2 renamed simple_spread_v3 to simple_spread_v4 (same dynamics and spaces, new options left at their
+# defaults): the same settings. `run_study.sh` names whichever the installed mpe2 has.
+mpe2.simple_spread_v4: *simple-spread

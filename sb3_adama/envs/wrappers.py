@@ -31,6 +31,20 @@ def _flat_box(space: spaces.Space, what: str, agent: str) -> spaces.Box:
     )
 
 
+def _own_copy(value: Any) -> Any:
+    """A copy of an info's containers and arrays: the wrapper's infos share no object with the inner env's, whatever
+    that env reuses between calls (Gymnasium's ``check_env`` requires fresh infos)."""
+    if isinstance(value, dict):
+        return {key: _own_copy(item) for key, item in value.items()}
+    if isinstance(value, list):
+        return [_own_copy(item) for item in value]
+    if type(value) is tuple:
+        return tuple(_own_copy(item) for item in value)
+    if isinstance(value, np.ndarray):
+        return value.copy()
+    return value
+
+
 def _state_space(env: ParallelEnv, state_space: spaces.Space | None) -> spaces.Space:
     """The box of ``env.state()``: given, declared by the env, or its single-agent env's observation space."""
     if state_space is not None:
@@ -170,7 +184,7 @@ class JointActionWrapper(gym.Env):
                 f"The env started an episode with agents {live}, not its possible_agents {self.agents}. "
                 "JointActionWrapper needs a fixed set of agents for the whole episode."
             )
-        return self._joint_obs(observations), {"agent_infos": infos}
+        return self._joint_obs(observations), {"agent_infos": _own_copy(infos)}
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, SupportsFloat, bool, bool, dict[str, Any]]:
         action = np.asarray(action).reshape(-1)
@@ -196,7 +210,8 @@ class JointActionWrapper(gym.Env):
                     "during the episode, which JointActionWrapper does not support."
                 )
         joint_obs = self._joint_obs(observations)
-        return joint_obs, team_reward, terminated, truncated, {"agent_rewards": agent_rewards, "agent_infos": infos}
+        info = {"agent_rewards": agent_rewards, "agent_infos": _own_copy(infos)}
+        return joint_obs, team_reward, terminated, truncated, info
 
     def render(self) -> Any:
         return self.parallel_env.render()

@@ -12,18 +12,18 @@ from __future__ import annotations
 
 import copy
 import dataclasses
-import importlib
-import importlib.util
 import math
 import pathlib
 import re
 from typing import Any
 
-import gymnasium as gym
 import numpy as np
 import torch as th
 
 from sb3_adama.common.lr_controllers import LR_CONTROLLER_ALIASES
+
+# Env names live in sb3_adama.envs.registry; imported here for the experiments' users of this module.
+from sb3_adama.envs.registry import env_label, env_sort_key, env_tag, is_mpe, resolve_env_id  # noqa: F401
 
 # The repository's zoo_configs/, beside the package in a source checkout (an editable install).
 CONFIG_DIR = pathlib.Path(__file__).resolve().parents[2] / "zoo_configs"
@@ -61,67 +61,6 @@ def default_config(algo: str) -> pathlib.Path:
     if algo not in ALGORITHMS:
         raise ValueError(f"Unknown algorithm {algo!r}: use one of {ALGORITHMS}.")
     return CONFIG_DIR / f"{algo}.yml"
-
-
-def resolve_env_id(name: str) -> str:
-    """
-    :param name: a registered Gymnasium id, or an MPE scenario by any of its names (``"gt"``, ``"going_together"``,
-        ``"GoingTogether-v0"``), or a package id without its namespace (``"Ant-4x2-v0"``), or the import path of a
-        PettingZoo module with ``parallel_env`` (``"mpe2.simple_spread_v3"``, trained through JointActionWrapper)
-    :return: the registered id, e.g. ``"sb3_adama/GoingTogether-v0"``, or the module path
-    """
-    import sb3_adama  # noqa: F401  (registers the package's ids)
-    from sb3_adama.envs.mpe import SCENARIOS, scenario_name
-
-    try:
-        return SCENARIOS[scenario_name(name)][2]
-    except ValueError:
-        pass
-    for candidate in (name, f"sb3_adama/{name}"):
-        if candidate in gym.registry:
-            return candidate
-    # A PettingZoo module with parallel_env (e.g. mpe2.simple_spread_v3), wrapped in JointActionWrapper.
-    if "." in name and importlib.util.find_spec(name.split(".")[0]) is not None:
-        try:
-            module = importlib.import_module(name)
-        except ImportError:
-            module = None
-        if module is not None and hasattr(module, "parallel_env"):
-            return name
-    raise ValueError(
-        f"Unknown env {name!r}: give a registered Gymnasium id (sb3_adama/GoingTogether-v0, sb3_adama/Ant-4x2-v0, "
-        f"...), an MPE scenario's short name (gt, cn, pp, cl) or a PettingZoo module with parallel_env "
-        f"(mpe2.simple_spread_v3)."
-    )
-
-
-def env_tag(env_id: str) -> str:
-    """The env id as a folder name, as rl-zoo writes it (``sb3_adama-GoingTogether-v0``)."""
-    return env_id.replace("/", "-")
-
-
-def env_label(env_id: str) -> str:
-    """A short name for figures: the paper's abbreviation for MPE (``GT``), else the id without its namespace."""
-    from sb3_adama.envs.mpe import SCENARIOS
-
-    for _, _, scenario_id, short in SCENARIOS.values():
-        if scenario_id == env_id:
-            return short.upper()
-    return env_id.split("/", 1)[-1]
-
-
-def env_sort_key(env_id: str) -> tuple[int, str]:
-    """Sorts the paper's MPE scenarios first, in its order (GT, CN, PP, CL), then every other env by id."""
-    from sb3_adama.envs.mpe import SCENARIOS
-
-    ids = [entry[2] for entry in SCENARIOS.values()]
-    return (ids.index(env_id), "") if env_id in ids else (len(ids), env_id)
-
-
-def is_mpe(env_id: str) -> bool:
-    from sb3_adama.envs.mpe import SCENARIOS
-
-    return any(entry[2] == env_id for entry in SCENARIOS.values())
 
 
 def load_entry(conf_file: str | pathlib.Path, env_id: str) -> dict[str, Any]:

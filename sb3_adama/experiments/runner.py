@@ -38,7 +38,8 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.vec_env import VecEnv
 
-from sb3_adama.experiments.config import algorithm_class, env_tag, is_mpe
+from sb3_adama.envs.registry import env_tag, is_mpe, make_env
+from sb3_adama.experiments.config import algorithm_class
 from sb3_adama.experiments.methods import get_method
 from sb3_adama.experiments.processes import exit_with_parent, sigterm_as_interrupt
 from sb3_adama.version import __version__
@@ -249,9 +250,20 @@ class ProgressReporter(BaseCallback):
             self._reported = self.num_timesteps
 
 
-def _make_env(spec: RunSpec, n_envs: int, seed: int) -> VecEnv:
-    from sb3_adama.train import make_env
+def package_versions() -> dict[str, str]:
+    """The installed versions of the packages a run's envs and training come from (those that are installed)."""
+    import importlib.metadata
 
+    versions = {}
+    for package in ("stable-baselines3", "gymnasium", "pettingzoo", "mpe2", "mujoco", "gymnasium-robotics", "numpy"):
+        try:
+            versions[package] = importlib.metadata.version(package)
+        except importlib.metadata.PackageNotFoundError:
+            pass
+    return versions
+
+
+def _make_env(spec: RunSpec, n_envs: int, seed: int) -> VecEnv:
     return make_env(spec.env_id, n_envs, seed, dict(spec.env_kwargs))
 
 
@@ -269,7 +281,7 @@ def run_one(spec: RunSpec, report: Callable[[int], None] | None = None) -> dict[
     if spec.path.exists():
         shutil.rmtree(spec.path)
     spec.path.mkdir(parents=True)
-    config = {"settings": spec.settings(), "sb3_adama": __version__, "torch": th.__version__}
+    config = {"settings": spec.settings(), "sb3_adama": __version__, "torch": th.__version__, **package_versions()}
     (spec.path / "config.json").write_text(json.dumps(config, indent=2))
 
     env = _make_env(spec, spec.n_envs, spec.seed)
@@ -591,8 +603,6 @@ def plan_runs(
 
 def _count_agents(env_id: str, env_kwargs: dict[str, Any]) -> int:
     """The env's number of agents (one copy built and closed)."""
-    from sb3_adama.train import make_env
-
     env = make_env(env_id, 1, None, dict(env_kwargs))
     try:
         return len(env.get_attr("agent_layout")[0]["agents"])

@@ -188,7 +188,7 @@ def make_vec_env(
     :param kwargs: the scenario's arguments (see its ``...World`` class), e.g. ``horizon=20``
     :return: the vector env
     """
-    world_class = SCENARIOS[scenario_name(name)][1]
+    world_class = SCENARIOS[scenario_name(name)].world
     vec_env = MPEVecEnv(world_class(n_envs=n_envs, **kwargs), render_mode=render_mode, append_state=append_state)
     if seed is not None:
         vec_env.seed(seed)

@@ -1,0 +1,298 @@
+"""
+Env names and env construction: the one place that turns a name into an env.
+
+A name given to the package's tools (``python -m sb3_adama.train --env``, ``python -m sb3_adama.experiments run
+--env``, a config entry's key, ``python -m sb3_adama.zoo train --env``) is resolved by :func:`resolve_env_id`, in
+this order; the first form that matches wins:
+
+1. one of the package's four MPE scenarios by any of its names (``gt``, ``going_together``,
+   ``GoingTogether-v0``, ``sb3_adama/GoingTogether-v0``);
+2. a registered Gymnasium id (``sb3_adama/Ant-4x2-v0``, or such an id without the package's namespace);
+3. a PettingZoo registry id (PettingZoo 1.28 and newer: ``mpe/simple_spread-v4``, ``sb3_adama/going_together-v0``;
+   ``mpe/simple_spread`` without a version is its newest one). Where the installed PettingZoo has no registry, or
+   the package that provides the namespace does not register into it (mpe2 before 1.2), ``ns/name-vN`` is looked
+   up as the module ``<package>.<name>_vN`` (``mpe`` is provided by ``mpe2``);
+4. the import path of a module with ``parallel_env`` (``mpe2.simple_spread_v4``).
+
+So a name that is both a Gymnasium id and a PettingZoo id is the Gymnasium env; the PettingZoo one is then reached
+by its module path. PettingZoo envs are trained through :class:`~sb3_adama.envs.wrappers.JointActionWrapper`; of
+their keyword arguments, ``append_state``, ``reward`` and ``state_space`` go to the wrapper, the others to the env.
+"""
+
+from __future__ import annotations
+
+import difflib
+import importlib
+import importlib.util
+import pkgutil
+import re
+from collections.abc import Callable
+from typing import Any
+
+import gymnasium as gym
+from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
+
+# Packages that provide a PettingZoo registry namespace without being named after it.
+NAMESPACE_PACKAGES = {"mpe": "mpe2"}
+# Keyword arguments of JointActionWrapper, taken out of an env's kwargs.
+WRAPPER_KWARGS = ("append_state", "reward", "state_space")
+_PETTINGZOO_ID = re.compile(r"^(?P<namespace>[\w.-]+)/(?P<name>[\w.-]+?)(?:-v(?P<version>\d+))?$")
+
+
+class UnknownEnvError(ValueError):
+    """A name that is none of the forms :func:`resolve_env_id` knows."""
+
+
+def _scenario_id(name: str) -> str | None:
+    from sb3_adama.envs.mpe import SCENARIOS, scenario_name
+
+    try:
+        return SCENARIOS[scenario_name(name)].gym_id
+    except ValueError:
+        return None
+
+
+def _gymnasium_id(name: str) -> str | None:
+    import sb3_adama  # noqa: F401  (registers the package's ids)
+
+    for candidate in (name, f"sb3_adama/{name}"):
+        if candidate in gym.registry:
+            return candidate
+    return None
+
+
+def _pettingzoo_registry() -> dict[str, Any] | None:
+    """PettingZoo's parallel registry with every known namespace's package imported, or None before PettingZoo 1.28."""
+    import pettingzoo
+
+    registry = getattr(pettingzoo, "parallel_registry", None)
+    if registry is None:
+        return None
+    for package in NAMESPACE_PACKAGES.values():
+        if importlib.util.find_spec(package) is not None:
+            importlib.import_module(package)  # registers its ids (mpe2 1.2 and newer)
+    return registry
+
+
+def _registry_id(name: str) -> str | None:
+    registry = _pettingzoo_registry()
+    if registry is None or "/" not in name:
+        return None
+    import pettingzoo
+
+    try:
+        return pettingzoo.spec("parallel", name).id
+    except Exception:  # PettingZoo's NameNotFound, VersionNotFound, NamespaceNotFound; a malformed id
+        return None
+
+
+def _module_with_parallel_env(path: str) -> Any | None:
+    if not re.fullmatch(r"[A-Za-z_][\w]*(\.[A-Za-z_][\w]*)+", path):
+        return None
+    try:
+        exists = importlib.util.find_spec(path.split(".")[0]) is not None and importlib.util.find_spec(path) is not None
+    except ImportError:  # a parent package that is missing or fails to import
+        return None
+    if not exists:
+        return None
+    try:
+        module = importlib.import_module(path)
+    except ImportError as error:
+        # The module is there but its own imports fail (often a version mismatch between packages): say so.
+        raise UnknownEnvError(
+            f"The env module {path!r} exists but cannot be imported: {error}. Check that its package is compatible "
+            "with the installed PettingZoo (the versions scripts/setup_env.sh installs are tested together)."
+        ) from error
+    return module if callable(getattr(module, "parallel_env", None)) else None
+
+
+def _namespace_module(name: str) -> str | None:
+    """``mpe/simple_spread-v3`` -> ``mpe2.simple_spread_v3`` where that module exists: a registry id, no registry."""
+    match = _PETTINGZOO_ID.match(name)
+    if match is None or match["version"] is None:
+        return None
+    package = NAMESPACE_PACKAGES.get(match["namespace"], match["namespace"])
+    path = f"{package}.{match['name']}_v{match['version']}"
+    return path if _module_with_parallel_env(path) is not None else None
+
+
+def _known_names() -> list[str]:
+    from sb3_adama.envs.mpe import SCENARIOS
+
+    names = list(gym.registry) + [alias for scenario in SCENARIOS.values() for alias in (scenario.name, scenario.short)]
+    registry = _pettingzoo_registry()
+    if registry is not None:
+        names += list(registry)
+    for package in dict.fromkeys(NAMESPACE_PACKAGES.values()):
+        spec = importlib.util.find_spec(package)
+        if spec is not None and spec.submodule_search_locations:
+            names += [f"{package}.{info.name}" for info in pkgutil.iter_modules(spec.submodule_search_locations)]
+    return names
+
+
+def unknown_env_message(name: str) -> str:
+    """The error for a name that is none of the forms: the forms, with examples, and the closest known names."""
+    known = _known_names()
+    lowered = {name.lower(): name for name in known}
+    close = difflib.get_close_matches(name, known, n=5, cutoff=0.6)
+    close += [lowered[key] for key in difflib.get_close_matches(name.lower(), list(lowered), n=5)]
+    close = list(dict.fromkeys(close))
+    hint = f" Closest known names: {', '.join(close[:5])}." if close else ""
+    return (
+        f"Unknown env {name!r}: it is neither a registered Gymnasium id (sb3_adama/GoingTogether-v0, "
+        "sb3_adama/Ant-4x2-v0, or an MPE scenario's short name gt, cn, pp, cl), a PettingZoo registry id "
+        "(mpe/simple_spread-v4) nor an importable module with parallel_env (mpe2.simple_spread_v4)." + hint
+    )
+
+
+def resolve_env_id(name: str) -> str:
+    """
+    :param name: an env by any of the forms in this module's text
+    :return: its canonical name: the Gymnasium id (``sb3_adama/GoingTogether-v0``), the PettingZoo registry id with
+        its version (``mpe/simple_spread-v4``) or the module path (``mpe2.simple_spread_v4``)
+    :raises UnknownEnvError: a name of none of these forms, with the closest known names
+    """
+    name = str(name).strip()
+    if not name:
+        raise UnknownEnvError("The env name is empty: " + unknown_env_message(name).split(": ", 1)[1])
+    for lookup in (_scenario_id, _gymnasium_id, _registry_id):
+        found = lookup(name)
+        if found is not None:
+            return found
+    if _namespace_module(name) is not None or _module_with_parallel_env(name) is not None:
+        return name
+    raise UnknownEnvError(unknown_env_message(name))
+
+
+def env_kind(env_id: str) -> str:
+    """
+    :param env_id: a name :func:`resolve_env_id` returned
+    :return: ``"mpe"`` (the package's scenarios), ``"gymnasium"``, ``"pettingzoo"`` (a registry id) or ``"module"``
+    """
+    if is_mpe(env_id):
+        return "mpe"
+    if env_id in gym.registry:
+        return "gymnasium"
+    if _registry_id(env_id) is not None or _namespace_module(env_id) is not None:
+        return "pettingzoo"
+    if _module_with_parallel_env(env_id) is not None:
+        return "module"
+    raise UnknownEnvError(unknown_env_message(env_id))
+
+
+def parallel_env_creator(env_id: str) -> Callable[..., Any]:
+    """
+    :param env_id: a PettingZoo registry id or module path (see :func:`resolve_env_id`)
+    :return: the function that makes its PettingZoo ``ParallelEnv`` from keyword arguments
+    """
+    registered = _registry_id(env_id)
+    if registered is not None:
+        import pettingzoo
+
+        def make(**kwargs: Any) -> Any:
+            return pettingzoo.make("parallel", registered, **kwargs)
+
+        return make
+    module = _module_with_parallel_env(_namespace_module(env_id) or env_id)
+    if module is None:
+        raise UnknownEnvError(unknown_env_message(env_id))
+    return module.parallel_env
+
+
+def make_joint_env(env_id: str, **kwargs: Any) -> gym.Env:
+    """
+    One joint-action Gymnasium env for any name (see :func:`resolve_env_id`).
+
+    :param env_id: the env's name
+    :param kwargs: the env's arguments; for a PettingZoo env, ``append_state``, ``reward`` and ``state_space`` go to
+        ``JointActionWrapper``
+    """
+    env_id = resolve_env_id(env_id)
+    if env_id in gym.registry:
+        return gym.make(env_id, **kwargs)
+    from sb3_adama.envs.wrappers import JointActionWrapper
+
+    wrapper_kwargs = {key: kwargs.pop(key) for key in WRAPPER_KWARGS if key in kwargs}
+    return JointActionWrapper(parallel_env_creator(env_id)(**kwargs), **wrapper_kwargs)
+
+
+def make_env(env_id: str, n_envs: int, seed: int | None, env_kwargs: dict[str, Any]) -> VecEnv:
+    """
+    A vector env of ``n_envs`` copies for any name (see :func:`resolve_env_id`). The package's MPE scenarios are
+    stepped as one batched vector env; every other env as a ``DummyVecEnv`` of :func:`make_joint_env`.
+
+    :param env_id: the env's name
+    :param n_envs: number of copies
+    :param seed: the vector env's seed (copy i gets ``seed + i``), or None
+    :param env_kwargs: the env's arguments
+    """
+    from sb3_adama.envs.mpe import make_vec_env, scenario_name
+
+    env_id = resolve_env_id(env_id)
+    if is_mpe(env_id):
+        return make_vec_env(scenario_name(env_id), n_envs, seed=seed, **env_kwargs)
+
+    def factory() -> gym.Env:
+        return make_joint_env(env_id, **dict(env_kwargs))
+
+    vec_env = DummyVecEnv([factory] * n_envs)
+    if seed is not None:
+        vec_env.seed(seed)
+    return vec_env
+
+
+def register_gymnasium_id(name: str) -> str:
+    """
+    Make any name a Gymnasium id, for tools that only know ``gym.make`` (rl-zoo): a PettingZoo registry id or module
+    path is registered under its own name (both are valid Gymnasium ids) as ``JointActionWrapper`` around it.
+
+    :param name: the env's name
+    :return: the Gymnasium id
+    """
+    env_id = resolve_env_id(name)
+    if env_id not in gym.registry:
+        gym.register(id=env_id, entry_point=_JointEnvEntryPoint(env_id))
+    return env_id
+
+
+class _JointEnvEntryPoint:
+    """A picklable entry point (rl-zoo may pickle env constructors for subprocess vector envs)."""
+
+    def __init__(self, env_id: str) -> None:
+        self.env_id = env_id
+
+    def __call__(self, **kwargs: Any) -> gym.Env:
+        from sb3_adama.envs.wrappers import JointActionWrapper
+
+        wrapper_kwargs = {key: kwargs.pop(key) for key in WRAPPER_KWARGS if key in kwargs}
+        return JointActionWrapper(parallel_env_creator(self.env_id)(**kwargs), **wrapper_kwargs)
+
+
+def env_tag(env_id: str) -> str:
+    """The env id as a folder name, as rl-zoo writes it (``sb3_adama-GoingTogether-v0``)."""
+    return env_id.replace("/", "-")
+
+
+def env_label(env_id: str) -> str:
+    """A short name for figures: the paper's abbreviation for MPE (``GT``), else the id without its namespace."""
+    from sb3_adama.envs.mpe import SCENARIOS
+
+    for scenario in SCENARIOS.values():
+        if scenario.gym_id == env_id:
+            return scenario.short.upper()
+    return env_id.split("/", 1)[-1]
+
+
+def env_sort_key(env_id: str) -> tuple[int, str]:
+    """Sorts the paper's MPE scenarios first, in its order (GT, CN, PP, CL), then every other env by id."""
+    from sb3_adama.envs.mpe import SCENARIOS
+
+    ids = [scenario.gym_id for scenario in SCENARIOS.values()]
+    return (ids.index(env_id), "") if env_id in ids else (len(ids), env_id)
+
+
+def is_mpe(env_id: str) -> bool:
+    """Whether ``env_id`` is the Gymnasium id of one of the package's four MPE scenarios."""
+    from sb3_adama.envs.mpe import SCENARIOS
+
+    return any(scenario.gym_id == env_id for scenario in SCENARIOS.values())

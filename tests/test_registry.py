@@ -1,0 +1,132 @@
+"""Env names: every form a user may give (package scenario, Gymnasium id, PettingZoo registry id, module path)."""
+
+import pathlib
+import subprocess
+import sys
+
+import gymnasium as gym
+import pettingzoo
+import pytest
+import yaml
+from toy_envs import ToyTeamEnv, installed_simple_spread
+
+from sb3_adama.envs import JointActionWrapper
+from sb3_adama.envs.mpe import SCENARIOS
+from sb3_adama.envs.mpe.going_together_v0 import GoingTogetherEnv
+from sb3_adama.envs.registry import UnknownEnvError, env_kind, make_env, make_joint_env, resolve_env_id
+from sb3_adama.experiments.__main__ import main as experiments_main
+
+HAS_REGISTRY = hasattr(pettingzoo, "parallel_registry")
+NO_REGISTRY = "the installed PettingZoo has no registry (it came with 1.28)"
+
+
+def spread_registry_id() -> str:
+    """mpe/simple_spread-v4 (mpe2 1.2) or mpe/simple_spread-v3 (mpe2 1.1): the installed one's registry id."""
+    return "mpe/simple_spread-v" + installed_simple_spread().rsplit("_v", 1)[1]
+
+
+def test_each_form_resolves_to_its_canonical_name():
+    assert resolve_env_id("gt") == "sb3_adama/GoingTogether-v0"
+    assert resolve_env_id(" Clustering-v0 ") == "sb3_adama/Clustering-v0"
+    assert resolve_env_id("Ant-4x2-v0") == "sb3_adama/Ant-4x2-v0"
+    assert resolve_env_id("Pendulum-v1") == "Pendulum-v1"
+    assert resolve_env_id(installed_simple_spread()) == installed_simple_spread()
+    assert env_kind(installed_simple_spread()) == "module"
+    assert resolve_env_id(spread_registry_id()) == spread_registry_id()
+    assert env_kind(spread_registry_id()) == "pettingzoo"
+
+
+@pytest.mark.skipif(not HAS_REGISTRY, reason=NO_REGISTRY)
+def test_the_four_scenarios_are_in_pettingzoos_registry_and_train_as_the_batched_scenario():
+    for scenario in SCENARIOS.values():
+        env = pettingzoo.make("parallel", scenario.pettingzoo_id)
+        assert isinstance(env, scenario.module.parallel_env().__class__)
+        assert pettingzoo.make("aec", scenario.pettingzoo_id).metadata["name"] == env.metadata["name"]
+        # Named by that id, the tools train the same scenario through its batched vector env.
+        assert resolve_env_id(scenario.pettingzoo_id) == scenario.gym_id
+    assert isinstance(pettingzoo.make("parallel", "sb3_adama/going_together-v0", horizon=7), GoingTogetherEnv)
+
+
+@pytest.mark.skipif(not HAS_REGISTRY, reason=NO_REGISTRY)
+def test_an_unversioned_registry_id_is_its_newest_version():
+    if not any(key.startswith("mpe/") for key in pettingzoo.parallel_registry):
+        import mpe2  # noqa: F401  (mpe2 1.2 registers its envs when imported)
+    if "mpe/simple_spread" not in {spec.namespace + "/" + spec.name for spec in pettingzoo.parallel_registry.values()}:
+        pytest.skip("the installed mpe2 does not register into PettingZoo's registry (it does from 1.2 on)")
+    assert resolve_env_id("mpe/simple_spread") == spread_registry_id()
+
+
+def test_a_registry_id_without_a_registry_is_found_as_its_module(monkeypatch):
+    # PettingZoo before 1.28 (or mpe2 before 1.2, which does not register): ns/name-vN is <package>.name_vN.
+    monkeypatch.delattr(pettingzoo, "parallel_registry", raising=False)
+    assert resolve_env_id(spread_registry_id()) == spread_registry_id()
+    env = make_joint_env(spread_registry_id(), N=2, continuous_actions=True)
+    assert isinstance(env, JointActionWrapper) and env.agents == ["agent_0", "agent_1"]
+
+
+@pytest.mark.skipif(not HAS_REGISTRY, reason=NO_REGISTRY)
+def test_a_name_that_is_both_ids_is_the_gymnasium_env():
+    name = "sb3_adama_tests/clash-v0"
+    gym.register(id=name, entry_point=lambda: JointActionWrapper(ToyTeamEnv(n_agents=3)))
+    pettingzoo.register("parallel", name, lambda: ToyTeamEnv(n_agents=2))
+    try:
+        assert resolve_env_id(name) == name and env_kind(name) == "gymnasium"
+        assert len(make_joint_env(name).unwrapped.agents) == 3
+    finally:
+        del gym.registry[name]
+        del pettingzoo.parallel_registry[name]
+
+
+def test_wrapper_arguments_go_to_the_wrapper():
+    env = make_joint_env(installed_simple_spread(), N=2, continuous_actions=True, reward="sum", append_state=True)
+    assert env.reward_mode == "sum" and env.append_state
+    vec_env = make_env(spread_registry_id(), 2, 0, {"N": 2, "continuous_actions": True, "max_cycles": 5})
+    assert vec_env.num_envs == 2 and vec_env.reset().shape == (2, 2 * 12)
+
+
+@pytest.mark.parametrize(
+    ("name", "closest"),
+    [("mpe2.simple_spred_v9", installed_simple_spread()), ("GoingTogther", "sb3_adama/GoingTogether-v0"), ("", None)],
+)
+def test_an_unknown_name_lists_the_three_forms_and_the_closest_names(name, closest):
+    with pytest.raises(UnknownEnvError) as error:
+        resolve_env_id(name)
+    message = str(error.value)
+    for form in ("Gymnasium id", "PettingZoo registry id", "module with parallel_env"):
+        assert form in message
+    if closest is not None:
+        assert closest in message.split("Closest known names:")[1]
+
+
+def test_the_experiment_runner_takes_a_registry_id(tmp_path):
+    env_id = spread_registry_id()
+    conf = tmp_path / "conf.yml"
+    conf.write_text(yaml.safe_dump({env_id: {
+        "n_timesteps": 100, "env_kwargs": {"N": 2, "continuous_actions": True, "max_cycles": 10},
+        "learning_starts": 40, "batch_size": 16, "lr_controller": "fixed",
+        "lr_controller_kwargs": {"critic_lr": 1e-3, "actor_lr_norm": 1e-3},
+    }}))  # fmt: skip
+    code = experiments_main([
+        "run", "--env", env_id, "--conf-file", str(conf), "--methods", "fixed", "--seeds", "1", "--eval-episodes", "1",
+        "--output", str(tmp_path / "runs"), "--no-progress-bar", "--workers", "1",
+    ])  # fmt: skip
+    assert code == 0
+    (done,) = pathlib.Path(tmp_path / "runs").rglob("done.json")
+    assert env_id.replace("/", "-") in str(done)
+
+
+def test_the_zoo_launcher_takes_a_registry_id(tmp_path):
+    env_id = spread_registry_id()
+    conf = tmp_path / "conf.yml"
+    conf.write_text(yaml.safe_dump({env_id: {
+        "n_timesteps": 120, "policy": "MlpPolicy", "env_kwargs": {"N": 2, "continuous_actions": True, "max_cycles": 10},
+        "learning_starts": 40, "batch_size": 16, "lr_controller": "fixed",
+        "lr_controller_kwargs": {"critic_lr": 1e-3, "actor_lr_norm": 1e-3},
+    }}))  # fmt: skip
+    result = subprocess.run(
+        [sys.executable, "-m", "sb3_adama.zoo", "train", "--algo", "maddpg", "--env", env_id, "--conf-file", str(conf),
+         "--no-progress", "--eval-freq", "-1", "--seed", "0", "-f", str(tmp_path / "logs")],
+        capture_output=True, text=True, timeout=240, cwd=tmp_path,
+    )  # fmt: skip
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert list((tmp_path / "logs" / "maddpg").glob(f"{env_id.replace('/', '-')}_1/*.zip"))
