@@ -44,6 +44,9 @@ def test_methods_follow_section_4_1(tmp_path):
     assert optimizers.pop("adagrad") is th.optim.Adagrad and optimizers.pop("rmsprop") is th.optim.RMSprop
     assert optimizers.pop("adam") is th.optim.Adam and optimizers.pop("adama_adam") is th.optim.Adam
     assert optimizers.pop("adam_fixed") is th.optim.Adam
+    for balance in ("tracking", "relative", "rank", "share"):  # the balances without m, on Adam and on SGD
+        assert optimizers.pop(f"adama_adam_{balance}") is th.optim.Adam
+        assert models[f"adama_{balance}"].lr_controller.balance == balance
     assert set(optimizers.values()) == {th.optim.SGD}
     assert all(model.policy.critic_optimizer.defaults.get("momentum", 0) == 0 for model in models.values())
     controllers = {name: model.lr_controller for name, model in models.items()}

@@ -5,6 +5,8 @@
 #
 #   bash docs/results/run_study.sh grid        # Fixed-lr grid search, 4 x 4 pairs, per MPE scenario
 #   bash docs/results/run_study.sh adam_grid   # grid-tuned Adam: 4 x 4 pairs of fixed l_c and ||l_a|| with Adam
+#   bash docs/results/run_study.sh adam_tuned  # grid-tuned Adam, 5 seeds at each task's best pair
+#   bash docs/results/run_study.sh balance     # the balances without m, SGD and Adam, 2 seeds, 5 tasks
 #   bash docs/results/run_study.sh mpe         # the paper's methods and Adam, 5 seeds, 4 scenarios
 #   bash docs/results/run_study.sh tanh        # Adaptive l_a direction, order 1 vs 2, with a smooth (tanh) critic
 #   bash docs/results/run_study.sh m           # predator-prey, m = 40, 50, 60, auto
@@ -22,10 +24,12 @@ set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/../.."
 PY=.venv/bin/python
 CONF=docs/results/study_maddpg.yml
-OUT=runs/study
+# The grid-tuned Adam's best pairs (written by the adam_grid stage).
+ADAM_CONF=docs/results/study_adam.yml
+OUT=${STUDY_OUT:-runs/study}
 GRID_LRS=0.001,0.004,0.007,0.01
 ADAM_GRID_LRS=0.001,0.003,0.01,0.03
-declare -A STEPS=([gt]=100000 [cn]=60000 [pp]=200000 [cl]=100000)
+declare -A STEPS=([gt]=100000 [cn]=60000 [pp]=200000 [cl]=100000 [mpe2.simple_spread_v3]=200000 [mpe2.simple_spread_v4]=200000)
 if [ "${FULL:-0}" = 1 ]; then
     budget() { echo ""; }
     EXPLORE=exploration_episodes=10000
@@ -41,6 +45,7 @@ fi
 SPREAD=$($PY -c 'import importlib.util as u; print("mpe2.simple_spread_v4" if u.find_spec("mpe2.simple_spread_v4") else "mpe2.simple_spread_v3")')
 PAPER_METHODS=adama,fixed,adaptive_direction,adaptive_direction_lookahead,adaptive_magnitude,adagrad
 PRACTICE_METHODS=adam,adama_adam
+BALANCE_METHODS=adama_tracking,adama_relative,adama_rank,adama_share,adama_adam_tracking,adama_adam_relative,adama_adam_rank,adama_adam_share
 
 case "${1:-}" in
 grid)
@@ -52,11 +57,31 @@ grid)
     ;;
 adam_grid)
     # Grid-tuned Adam (issue 15): fixed l_c and ||l_a|| with Adam, 4 x 4 pairs on a half-decade log grid that
-    # holds the practitioner's Adam at 0.01 per network (l_c = 0.01, ||l_a|| = 0.01 sqrt(N) = 0.014 to 0.028).
-    for env in gt cn pp cl; do
+    # holds the practitioner's Adam at 0.01 per network (l_c = 0.01, ||l_a|| = 0.01 sqrt(N) = 0.014 to 0.028). Each
+    # task's best pair goes into docs/results/study_adam.yml (a copy of the study's config), which adam_tuned reads.
+    [ -f "$ADAM_CONF" ] || cp "$CONF" "$ADAM_CONF"
+    for env in gt cn pp cl "$SPREAD"; do
         $PY -m sb3_adama.experiments grid --env "$env" --conf-file "$CONF" --method adam_fixed \
             --critic-lrs "$ADAM_GRID_LRS" --actor-lr-norms "$ADAM_GRID_LRS" $(budget "$env") "${NENVS[@]}" \
-            --hyperparams "$EXPLORE" --workers "${WORKERS:-2}" --output "$OUT/adam_grid" --no-progress-bar
+            --hyperparams "$EXPLORE" --workers "${WORKERS:-2}" --output "$OUT/adam_grid" --no-progress-bar \
+            --write-config "$ADAM_CONF"
+    done
+    ;;
+adam_tuned)
+    # Grid-tuned Adam, 5 seeds at each task's best pair (written by adam_grid).
+    for env in gt cn pp cl "$SPREAD"; do
+        $PY -m sb3_adama.experiments run --env "$env" --conf-file "$ADAM_CONF" --methods adam_fixed --seeds 5 \
+            $(budget "$env") "${NENVS[@]}" --hyperparams "$EXPLORE" --output "$OUT/adam_tuned" --no-save-model \
+            --no-progress-bar --workers "${WORKERS:-2}"
+    done
+    ;;
+balance)
+    # Issue 15's screening of the balances without m: every candidate on SGD (l = 0.01) and on Adam (l = 0.02),
+    # 2 seeds, in the four scenarios and simple spread (200k frames).
+    for env in gt cn pp cl "$SPREAD"; do
+        $PY -m sb3_adama.experiments run --env "$env" --conf-file "$CONF" --methods "$BALANCE_METHODS" --seeds 2 \
+            $(budget "$env") "${NENVS[@]}" --hyperparams "$EXPLORE" --output "$OUT/balance" --no-save-model \
+            --no-progress-bar --workers "${WORKERS:-2}"
     done
     ;;
 mpe)

@@ -12,7 +12,8 @@ class LearningRateLogger(BaseCallback):
     For MADDPG / DOP it records ``lr/critic`` (l_c), ``lr/actor_norm`` (||l_a||), ``lr/actor/<agent>`` (l_a_i),
     the normalised direction ``lr/actor_direction/<agent>`` (l_a_i / ||l_a||, the paper's Figures 4 and 5),
     ``adama/critic_contribution`` and ``adama/actor_contribution/<agent>`` (Figure 8b) when the controller
-    uses them, and ``adama/m`` once AdaMa has chosen it. For other SB3 algorithms (TD3, SAC, ...) it records
+    uses them, ``adama/m`` once AdaMa has chosen it, and ``adama/critic_share`` (the critic's target share of the
+    budget, before clipping) whenever AdaMa set one. For other SB3 algorithms (TD3, SAC, ...) it records
     their optimizers' rates as ``lr/<network>``.
 
     Values are those after the latest gradient step. With a tensorboard log they are written at every
@@ -81,6 +82,9 @@ class LearningRateLogger(BaseCallback):
         m = getattr(controller, "m", None)
         if isinstance(m, (int, float)):
             out["adama/m"] = float(m)
+        share = getattr(controller, "critic_share", None)
+        if isinstance(share, float):
+            out["adama/critic_share"] = share  # the target of l_c / l before clipping (AdaMa's balance)
         return out
 
     def _sb3_rates(self) -> dict[str, float]:

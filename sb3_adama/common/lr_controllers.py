@@ -18,6 +18,10 @@ __all__ = ["LR_CONTROLLER_ALIASES", "AdaMa", "FixedLR", "LRController", "make_lr
 
 ORDERS = (1, 2, "lookahead")
 DIRECTIONS = ("optimizer", "gradient")
+# How the budget l is split between the critic and the actors (see AdaMa's ``balance``).
+BALANCES = ("eq2", "tracking", "relative", "rank", "share")
+# The balances without m that compare the critic's contribution with the actors' own (they need d).
+_BALANCES_WITH_ACTORS = ("relative", "share")
 
 
 def _is_real_number(value: Any) -> bool:
@@ -39,6 +43,16 @@ def _unit(vector: np.ndarray) -> np.ndarray | None:
         return None
     scaled = vector / scale
     return scaled / np.linalg.norm(scaled)
+
+
+def _running_mean(mean: float, weight: float, x: float, beta: float) -> tuple[float, float]:
+    """
+    One step of a bias-corrected exponential moving average (the mean of Adam's moments, debiased): returns the new
+    ``(mean, weight)``, the weight ``1 - beta^n`` after n values. Incremental, so it never overflows for finite x
+    (the new mean lies between the old one and x).
+    """
+    weight = beta * weight + (1 - beta)
+    return mean + (1 - beta) / weight * (x - mean), weight
 
 
 class LRController:
@@ -146,6 +160,10 @@ class LRController:
                 f"sb3-adama reads version {self._state_version}. Load it with the sb3-adama version that saved it."
             )
         self.__dict__.update(state)
+        self._migrate()
+
+    def _migrate(self) -> None:
+        """Fill in the attributes that later releases added with the same state version (their defaults)."""
 
 
 class FixedLR(LRController):
@@ -195,6 +213,22 @@ class AdaMa(LRController):
     Since ``l_c`` is a convex combination of ``l / 2`` and values in ``[l ε, l (1 - ε)]``, ``η`` stays in
     ``[l ε, l (1 - ε)]``, strictly positive.
 
+    ``balance`` chooses the critic's target share ``s`` in ``l_c <- α l_c + (1 - α) l clip(s, ε, 1 - ε)``
+    (beyond the paper except ``"eq2"``). The paper's ``s = |c| / m`` needs ``m`` on the scale of ``c``, which moves by
+    orders of magnitude during a run; the others have no ``m`` and are invariant to the scale of the contributions:
+
+    - ``"eq2"``: ``s = |c| / m``, the paper's eq. (2) (``m`` a number or ``"auto"``);
+    - ``"tracking"``: eq. (2) with ``m = 2 c̄``, ``c̄`` a running mean of ``|c|`` (time constant
+      ``1 / (1 - scale_beta)`` updates, bias-corrected): ``s = 1/2`` when the critic contributes as it has lately;
+    - ``"relative"``: ``s = ρ_c / (ρ_c + ρ_a)`` with ``ρ_c = |c| / c̄`` and ``ρ_a = ||d⁺|| / ā`` (``d⁺ = max(d, 0)``,
+      ``ā`` its running mean): whichever side contributes more than it has lately gets the larger share;
+    - ``"rank"``: ``s`` is the fraction of the last ``rank_window`` critic contributions below ``|c|``;
+    - ``"share"``: ``s = |c| / (|c| + ||d⁺||)``, the raw contributions compared (not scale-free: under SGD ``|c|``
+      is orders of magnitude above ``||d||``; kept as the measured counter-example).
+
+    Until a running mean (or, for ``"rank"``, ``min(10, rank_window)`` contributions) exists, and whenever a
+    contribution or a mean is zero or not finite, ``l_c`` is left unchanged.
+
     :param l: the total learning-rate budget ``l = l_c + ||l_a||`` of eq. (2)
     :param m: the critic contribution at which ``l_c = l / 2`` (eq. 2), a number > 0, or ``"auto"``: keep the
         initial rates for the first ``auto_m_updates`` steps while recording the critic contribution, then set
@@ -216,12 +250,16 @@ class AdaMa(LRController):
     :param direction: ``"optimizer"`` to measure contributions along the optimizer's update direction (for
         plain SGD it is the paper's formulas), ``"gradient"`` to use the gradient whatever the optimizer
     :param auto_m_updates: number ``K`` of steps over which ``m="auto"`` averages the critic contribution
+    :param balance: how ``l`` is split between the critic and the actors: ``"eq2"`` (the paper) or one of the rules
+        without ``m`` above (``m`` must then be left ``None``)
+    :param scale_beta: the running means' decay of ``"tracking"`` and ``"relative"``, in (0, 1)
+    :param rank_window: how many recent critic contributions ``"rank"`` ranks against, >= 2
     """
 
     def __init__(
         self,
         l: float = 1e-2,  # noqa: E741 (the paper's name)
-        m: float | str = "auto",
+        m: float | str | None = None,
         alpha: float = 0.99,
         epsilon: float = 0.1,
         order: int | str = 1,
@@ -231,11 +269,32 @@ class AdaMa(LRController):
         actor_lr_norm: float | None = None,
         direction: str = "optimizer",
         auto_m_updates: int = 100,
+        balance: str = "eq2",
+        scale_beta: float = 0.99,
+        rank_window: int = 100,
     ) -> None:
         super().__init__()
         self.l = _positive_float("l", l)
-        if not isinstance(m, str):
-            self.m: float | None = _positive_float("m", m)
+        if balance not in BALANCES:
+            raise ValueError(f"balance must be one of {BALANCES}, got {balance!r}.")
+        if balance != "eq2" and m is not None:
+            raise ValueError(
+                f"m is the scale of eq. (2); balance={balance!r} has none: leave m out (or use balance='eq2')."
+            )
+        if not _is_real_number(scale_beta) or not 0 < scale_beta < 1:
+            raise ValueError(f"scale_beta must be in (0, 1), got {scale_beta!r}.")
+        if not isinstance(rank_window, (int, np.integer)) or isinstance(rank_window, bool) or rank_window < 2:
+            raise ValueError(f"rank_window must be an integer >= 2, got {rank_window!r}.")
+        self.balance = balance
+        self.scale_beta = float(scale_beta)
+        self.rank_window = int(rank_window)
+        if m is None:
+            m = "auto" if balance == "eq2" else None
+        if m is None:
+            self.m: float | None = None
+            self.auto_m = False
+        elif not isinstance(m, str):
+            self.m = _positive_float("m", m)
             self.auto_m = False
         elif m == "auto":
             self.m = None
@@ -282,15 +341,23 @@ class AdaMa(LRController):
         self.critic_lr = self.l / 2 if adapt_magnitude else self.fixed_critic_lr
         # m="auto" only matters where m does, in eq. (2).
         self.needs_critic_contribution = self.adapt_magnitude
-        self.needs_actor_contributions = self.adapt_direction
+        self.needs_actor_contributions = self.adapt_direction or (
+            self.adapt_magnitude and balance in _BALANCES_WITH_ACTORS
+        )
         # Running mean of the finite critic contributions seen while m="auto" is choosing m.
         self._auto_m_mean = 0.0
         self._auto_m_count = 0
+        # The balances without m: running means of |c| and ||d+|| with their weights (0: no value yet), recent |c|.
+        self._critic_mean, self._critic_weight = 0.0, 0.0
+        self._actor_mean, self._actor_weight = 0.0, 0.0
+        self._recent_critic = np.zeros(0)
+        # The critic's target share of l at the last step (before clipping), None when l_c was left unchanged.
+        self.critic_share: float | None = None
 
     @property
     def choosing_m(self) -> bool:
         """True while ``m="auto"`` keeps the initial rates and records the critic contribution."""
-        return self.adapt_magnitude and self.m is None
+        return self.adapt_magnitude and self.balance == "eq2" and self.m is None
 
     def _initial_rates(self) -> None:
         if self.adapt_magnitude:
@@ -308,9 +375,11 @@ class AdaMa(LRController):
             return
 
         if self.adapt_magnitude:
-            if math.isfinite(critic_contribution):
-                # eq. (2): l_c <- α l_c + (1 - α) l clip(|c| / m, ε, 1 - ε)
-                target = min(max(abs(critic_contribution) / self.m, self.epsilon), 1 - self.epsilon)
+            share = self._critic_share(critic_contribution, actor_contributions)
+            self.critic_share = share
+            if share is not None:
+                # eq. (2): l_c <- α l_c + (1 - α) l clip(s, ε, 1 - ε), s = |c| / m in the paper
+                target = min(max(share, self.epsilon), 1 - self.epsilon)
                 self.critic_lr = self.alpha * self.critic_lr + (1 - self.alpha) * self.l * target
             # eq. (2): η = l - l_c
             eta = self.l - self.critic_lr
@@ -333,6 +402,58 @@ class AdaMa(LRController):
         # eq. (1) / (3), second line: l_a <- l_a η / ||l_a||
         self.actor_lrs = eta * lr_direction
 
+    def _migrate(self) -> None:
+        # Saved before the balances without m existed: the paper's eq. (2).
+        defaults = {
+            "balance": "eq2", "scale_beta": 0.99, "rank_window": 100, "critic_share": None, "_critic_mean": 0.0,
+            "_critic_weight": 0.0, "_actor_mean": 0.0, "_actor_weight": 0.0, "_recent_critic": np.zeros(0),
+        }  # fmt: skip
+        for key, value in defaults.items():
+            self.__dict__.setdefault(key, value)
+
+    def _critic_share(self, critic_contribution: float, actor_contributions: np.ndarray | None) -> float | None:
+        """The critic's target share ``s`` of the budget (see ``balance``), or None to leave ``l_c`` unchanged."""
+        if not math.isfinite(critic_contribution):
+            return None
+        c = abs(critic_contribution)
+        if self.balance == "eq2":
+            return c / self.m
+        if self.balance == "rank":
+            recent = self._recent_critic
+            share = None
+            if len(recent) >= min(10, self.rank_window):
+                share = float(np.sum(recent < c) + 0.5 * np.sum(recent == c)) / len(recent)
+            self._recent_critic = np.append(recent, c)[-self.rank_window :]
+            return share
+        actors = None
+        if actor_contributions is not None and np.all(np.isfinite(actor_contributions)):
+            positive = np.maximum(actor_contributions, 0.0)
+            scale = np.max(positive)
+            actors = float(scale * np.linalg.norm(positive / scale)) if scale > 0 else 0.0
+        if self.balance == "share":
+            if actors is None or not math.isfinite(actors) or c + actors == 0:
+                return None
+            return c / (c + actors) if math.isfinite(c + actors) else (1.0 if c >= actors else 0.0)
+        # tracking and relative: each contribution against its own running mean (updated after use, so that a
+        # contribution is compared with the past, not with itself).
+        critic_mean = self._critic_mean if self._critic_weight > 0 else 0.0
+        share = None
+        if self.balance == "tracking":
+            if critic_mean > 0:
+                share = c / critic_mean / 2
+        else:
+            actor_mean = self._actor_mean if self._actor_weight > 0 else 0.0
+            if actors is not None and math.isfinite(actors) and critic_mean > 0 and actor_mean > 0:
+                rho_c, rho_a = c / critic_mean, actors / actor_mean
+                if rho_c + rho_a > 0:
+                    share = 1.0 / (1.0 + rho_a / rho_c) if rho_c > 0 else 0.0
+            if actors is not None and math.isfinite(actors):
+                self._actor_mean, self._actor_weight = _running_mean(
+                    self._actor_mean, self._actor_weight, actors, self.scale_beta
+                )
+        self._critic_mean, self._critic_weight = _running_mean(self._critic_mean, self._critic_weight, c, self.scale_beta)
+        return share if share is None or math.isfinite(share) else None
+
     def _record_for_m(self, critic_contribution: float) -> None:
         if math.isfinite(critic_contribution):
             self._auto_m_count += 1
@@ -344,6 +465,9 @@ class AdaMa(LRController):
     def __repr__(self) -> str:
         m = "auto" if self.auto_m else self.m
         text = f"AdaMa(l={self.l!r}, m={m!r}, alpha={self.alpha!r}, epsilon={self.epsilon!r}, order={self.order!r}"
+        if self.balance != "eq2":
+            text = f"AdaMa(l={self.l!r}, balance={self.balance!r}, alpha={self.alpha!r}, epsilon={self.epsilon!r}, "
+            text += f"order={self.order!r}"
         if not self.adapt_direction:
             text += ", adapt_direction=False"
         if not self.adapt_magnitude:

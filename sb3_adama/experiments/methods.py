@@ -185,6 +185,27 @@ METHODS: dict[str, Method] = {
     )
 }
 
+# AdaMa with the balances without m (beyond the paper; AdaMa's ``balance``), on SGD at the entry's l and on Adam at
+# MADDPG's default l = 0.02: the candidates screened for a balance that needs no m.
+_BALANCE_LABELS = {"tracking": "tracking m", "relative": "relative", "rank": "rank", "share": "share"}
+for _balance, _label in _BALANCE_LABELS.items():
+    METHODS[f"adama_{_balance}"] = Method(
+        f"adama_{_balance}",
+        f"AdaMa ({_label})",
+        "adama",
+        {"order": 1, "balance": _balance, "m": None},
+        "SGD",
+        description=f"AdaMa with balance={_balance!r} instead of eq. (2)'s m, then eq. (1); SGD.",
+    )
+    METHODS[f"adama_adam_{_balance}"] = Method(
+        f"adama_adam_{_balance}",
+        f"AdaMa on Adam ({_label})",
+        "adama",
+        {"l": 2e-2, "balance": _balance, "m": None},
+        "Adam",
+        description=f"AdaMa on Adam (l = 0.02) with balance={_balance!r} instead of eq. (2)'s m.",
+    )
+
 # The methods of the paper's figures.
 FIGURE_3 = ("adama", "fixed", "adaptive_direction", "adaptive_magnitude", "adagrad")
 FIGURE_7 = ("adaptive_direction", "adaptive_direction_2nd")
