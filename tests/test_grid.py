@@ -48,16 +48,23 @@ def test_two_workers_on_one_sqlite_storage_survive_killing_one(tmp_path):
     doomed, survivor = (
         subprocess.Popen(grid_command(tmp_path), stdout=log, stderr=subprocess.STDOUT, env=env) for log in logs
     )
-    # Kill the first worker in the middle of its second trial: its first trial is finished by then.
-    deadline = time.time() + 120
-    while (tmp_path / "worker_0.log").read_text().count("started") < 2:
-        assert doomed.poll() is None and time.time() < deadline, (tmp_path / "worker_0.log").read_text()
-        time.sleep(0.05)
-    doomed.kill()
-    doomed.wait()
-    assert survivor.wait(timeout=180) == 0, (tmp_path / "worker_1.log").read_text()
-    for log in logs:
-        log.close()
+    try:
+        # Kill the first worker in the middle of its second trial: its first trial is finished by then.
+        deadline = time.time() + 120
+        while (tmp_path / "worker_0.log").read_text().count("started") < 2:
+            assert doomed.poll() is None and time.time() < deadline, (tmp_path / "worker_0.log").read_text()
+            time.sleep(0.05)
+        doomed.kill()
+        doomed.wait()
+        assert survivor.wait(timeout=180) == 0, (tmp_path / "worker_1.log").read_text()
+    finally:
+        # A failed assertion must not leave a worker training after the test.
+        for process in (doomed, survivor):
+            if process.poll() is None:
+                process.kill()
+                process.wait()
+        for log in logs:
+            log.close()
 
     killed_log = (tmp_path / "worker_0.log").read_text()
     assert killed_log.count("finished") == 1 and killed_log.count("started") == 2
