@@ -216,7 +216,13 @@ def make_joint_env(env_id: str, **kwargs: Any) -> gym.Env:
     return JointActionWrapper(parallel_env_creator(env_id)(**kwargs), **wrapper_kwargs)
 
 
-def make_env(env_id: str, n_envs: int, seed: int | None, env_kwargs: dict[str, Any]) -> VecEnv:
+def make_env(
+    env_id: str,
+    n_envs: int,
+    seed: int | None,
+    env_kwargs: dict[str, Any],
+    wrapper: Callable[[gym.Env], gym.Env] | None = None,
+) -> VecEnv:
     """
     A vector env of ``n_envs`` copies for any name (see :func:`resolve_env_id`). The package's MPE scenarios are
     stepped as one batched vector env; every other env as a ``DummyVecEnv`` of :func:`make_joint_env`.
@@ -225,6 +231,7 @@ def make_env(env_id: str, n_envs: int, seed: int | None, env_kwargs: dict[str, A
     :param n_envs: number of copies
     :param seed: the vector env's seed (copy i gets ``seed + i``), or None
     :param env_kwargs: the env's arguments
+    :param wrapper: applied to each copy of a ``DummyVecEnv`` (not to the batched MPE env)
     """
     from sb3_adama.envs.mpe import make_vec_env, scenario_name
 
@@ -233,7 +240,8 @@ def make_env(env_id: str, n_envs: int, seed: int | None, env_kwargs: dict[str, A
         return make_vec_env(scenario_name(env_id), n_envs, seed=seed, **env_kwargs)
 
     def factory() -> gym.Env:
-        return make_joint_env(env_id, **dict(env_kwargs))
+        env = make_joint_env(env_id, **dict(env_kwargs))
+        return env if wrapper is None else wrapper(env)
 
     vec_env = DummyVecEnv([factory] * n_envs)
     if seed is not None:

@@ -8,6 +8,7 @@ import sys
 from typing import Any
 
 from sb3_adama.experiments.config import ALGORITHMS, default_config, is_mpe, resolve_env_id
+from sb3_adama.experiments.runner import DEFAULT_CHECKPOINT_FREQ
 from sb3_adama.experiments.methods import FIGURE_3, FIGURE_9, METHODS, parse_methods
 
 DESCRIPTION = """\
@@ -40,6 +41,13 @@ def _common(parser: argparse.ArgumentParser) -> None:
         'policy_kwargs="dict(net_arch=[64, 64], activation_fn=nn.Tanh)")',
     )
     parser.add_argument("--device", default="auto", help="torch device (default: %(default)s)")
+    parser.add_argument(
+        "--checkpoint-freq",
+        type=int,
+        default=DEFAULT_CHECKPOINT_FREQ,
+        help="checkpoint each run every this many env steps, so that an interrupted run continues where it stopped "
+        "(0: no checkpoints; default: %(default)s)",
+    )
     parser.add_argument("--no-progress-bar", action="store_true", help="hide the progress bar")
 
 
@@ -186,6 +194,8 @@ def _run(args: argparse.Namespace) -> int:
     env_ids = list(dict.fromkeys(_envs(args.env)))
     if args.seeds < 1:
         raise ValueError(f"--seeds must be >= 1, got {args.seeds}.")
+    if args.checkpoint_freq < 0:
+        raise ValueError(f"--checkpoint-freq must be >= 0 (0: no checkpoints), got {args.checkpoint_freq}.")
     methods = {}
     for env_id in env_ids:
         default = ",".join(FIGURE_3 if is_mpe(env_id) else FIGURE_9)
@@ -204,6 +214,7 @@ def _run(args: argparse.Namespace) -> int:
         hyperparams=_hyperparams(args.hyperparams),
         save_model=not args.no_save_model,
         log_freq=args.log_freq,
+        checkpoint_freq=args.checkpoint_freq,
         device=args.device,
     )
     if args.dry_run:
@@ -239,6 +250,8 @@ def _grid(args: argparse.Namespace) -> int:
         )
     if args.seeds < 1:
         raise ValueError(f"--seeds must be >= 1, got {args.seeds}.")
+    if args.checkpoint_freq < 0:
+        raise ValueError(f"--checkpoint-freq must be >= 0 (0: no checkpoints), got {args.checkpoint_freq}.")
     (template,) = plan_runs(
         args.algo,
         [env_id],
@@ -253,6 +266,7 @@ def _grid(args: argparse.Namespace) -> int:
         hyperparams=_hyperparams(args.hyperparams),
         tensorboard=args.tensorboard,
         save_model=False,
+        checkpoint_freq=args.checkpoint_freq,
         device=args.device,
     )
     search = GridSearch(

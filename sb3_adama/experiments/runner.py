@@ -7,9 +7,14 @@ A run lives in ``OUTPUT/<algo>/<env>/<method>/seed_<k>/``:
 - ``tb/``: its tensorboard log (SB3's ``train/...``, ``rollout/...``, ``eval/mean_reward`` and, from
   ``LearningRateLogger``, ``lr/...`` and ``adama/...`` at every gradient step)
 - ``evaluations.csv``: the periodic deterministic evaluations (mean team return over the evaluation episodes)
+- ``progress.json``: at every evaluation, the env steps done, steps per second, the latest evaluation return and
+  an estimate of the time left
+- ``checkpoint/`` (and ``checkpoint.prev/``) while it trains: every ``checkpoint_freq`` env steps, everything to
+  continue from (:mod:`sb3_adama.experiments.checkpoints`); removed once the run is finished
 - ``model.zip``: the final model
 - ``done.json``: its summary, written last: a run with it is finished and never trained again; a run folder
-  without it is an interrupted run, deleted and trained from scratch when the command runs again.
+  without it is an interrupted run: when the command runs again it continues from its last good checkpoint (and
+  gives the same evaluations and final model as a run straight through), or, without one, starts again.
 
 ``OUTPUT/results.csv`` (every evaluation of every finished run) and ``OUTPUT/summary.csv`` (one line per finished
 run) are rebuilt from those files whenever a run finishes.
@@ -39,6 +44,14 @@ from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_adama.envs.registry import env_tag, is_mpe, make_env
+from sb3_adama.experiments.checkpoints import (
+    ReplayableEnv,
+    find_checkpoint,
+    load_buffer,
+    remove_checkpoints,
+    restore_env,
+    write_checkpoint,
+)
 from sb3_adama.experiments.config import algorithm_class
 from sb3_adama.experiments.methods import get_method
 from sb3_adama.experiments.processes import exit_with_parent, sigterm_as_interrupt
@@ -52,6 +65,8 @@ SUMMARY_FIELDS = (
 )  # fmt: skip
 # Evaluation episodes start from the same states for every method and seed of a comparison.
 EVAL_SEED = 1_000_000
+# Env steps between two checkpoints of a run (a MuJoCo run of 3e5 steps at ~100 steps/s: one every ~8 minutes).
+DEFAULT_CHECKPOINT_FREQ = 50_000
 
 
 @dataclasses.dataclass
@@ -75,6 +90,8 @@ class RunSpec:
     :param save_model: save the final model
     :param log_freq: ``LearningRateLogger``'s frequency, in gradient steps
     :param device: torch device
+    :param checkpoint_freq: write a checkpoint every this many env steps (0: none). Not a setting of the results:
+        a run gives the same results whatever it is, interrupted or not.
     """
 
     algo: str
@@ -93,6 +110,7 @@ class RunSpec:
     save_model: bool = True
     log_freq: int = 1
     device: str = "auto"
+    checkpoint_freq: int = DEFAULT_CHECKPOINT_FREQ
 
     @property
     def path(self) -> pathlib.Path:
@@ -176,10 +194,19 @@ class EvaluationRecorder(BaseCallback):
     :param eval_episodes: episodes per evaluation
     :param path: the CSV file (created with a header)
     :param eval_seed: the evaluation env is re-seeded with it before every evaluation
+    :param budget: the run's env steps in all (for the time-left estimate of ``progress.json``)
+    :param state: what :meth:`state` returned at a checkpoint, to continue from (the CSV is rewritten from it)
     """
 
     def __init__(
-        self, eval_env: VecEnv, eval_freq: int, eval_episodes: int, path: pathlib.Path, eval_seed: int
+        self,
+        eval_env: VecEnv,
+        eval_freq: int,
+        eval_episodes: int,
+        path: pathlib.Path,
+        eval_seed: int,
+        budget: int = 0,
+        state: dict[str, Any] | None = None,
     ) -> None:
         super().__init__()
         self.eval_env = eval_env
@@ -187,16 +214,33 @@ class EvaluationRecorder(BaseCallback):
         self.eval_episodes = eval_episodes
         self.path = path
         self.eval_seed = eval_seed
-        self.episodes = 0
-        self.records: list[dict[str, float]] = []
-        self._next = 0
+        self.budget = budget
+        state = state or {}
+        self.episodes = int(state.get("episodes", 0))
+        self.records: list[dict[str, float]] = list(state.get("records", []))
+        self._next = int(state.get("next", 0))
+        # Wall time counts the time trained before an interruption, not the time stopped.
+        self._elapsed_before = float(state.get("elapsed", 0.0))
         self._start = time.time()
+        self._steps_at_start = int(state.get("timesteps", 0))
+        with self.path.open("w", newline="") as file:
+            writer = csv.writer(file)
+            writer.writerow(EVALUATION_FIELDS)
+            writer.writerows([record[key] for key in EVALUATION_FIELDS] for record in self.records)
+
+    def state(self) -> dict[str, Any]:
+        """The recorder's state (JSON values), to continue from at a checkpoint."""
+        return {
+            "episodes": self.episodes, "records": self.records, "next": self._next, "elapsed": self.elapsed(),
+            "timesteps": int(self.num_timesteps),
+        }  # fmt: skip
+
+    def elapsed(self) -> float:
+        return self._elapsed_before + time.time() - self._start
 
     def _on_training_start(self) -> None:
-        self._start = time.time()
-        with self.path.open("w", newline="") as file:
-            csv.writer(file).writerow(EVALUATION_FIELDS)
-        self._evaluate()
+        if not self.records:
+            self._evaluate()
 
     def _on_step(self) -> bool:
         self.episodes += int(np.sum(self.locals["dones"]))
@@ -204,7 +248,8 @@ class EvaluationRecorder(BaseCallback):
             self._evaluate()
         return True
 
-    def _on_training_end(self) -> None:
+    def final_evaluation(self) -> None:
+        """The evaluation at the end of training, unless the last one was at these env steps."""
         if not self.records or self.records[-1]["timesteps"] != self.num_timesteps:
             self._evaluate()
 
@@ -219,7 +264,7 @@ class EvaluationRecorder(BaseCallback):
             "mean_return": float(mean),
             "std_return": float(std),
             "eval_episodes": self.eval_episodes,
-            "wall_time_s": round(time.time() - self._start, 3),
+            "wall_time_s": round(self.elapsed(), 3),
         }
         self.records.append(record)
         with self.path.open("a", newline="") as file:
@@ -227,6 +272,22 @@ class EvaluationRecorder(BaseCallback):
         self.logger.record("eval/mean_reward", float(mean))
         self.logger.dump(self.num_timesteps)
         self._next = (self.num_timesteps // self.eval_freq + 1) * self.eval_freq
+        self._write_progress(record)
+
+    def _write_progress(self, record: dict[str, float]) -> None:
+        """``progress.json`` beside the CSV: how far the run is, how fast it goes, its latest return, time left."""
+        seconds = time.time() - self._start
+        rate = (self.num_timesteps - self._steps_at_start) / seconds if seconds > 0 else 0.0
+        left = max(self.budget - self.num_timesteps, 0)
+        progress = {
+            "timesteps": int(self.num_timesteps),
+            "budget": int(self.budget),
+            "steps_per_second": round(rate, 1),
+            "latest_eval_return": record["mean_return"],
+            "eta_seconds": round(left / rate) if rate > 0 else None,
+            "updated": time.strftime("%Y-%m-%dT%H:%M:%S"),
+        }
+        _write_atomic(self.path.with_name("progress.json"), json.dumps(progress, indent=2))
 
 
 class ProgressReporter(BaseCallback):
@@ -269,8 +330,9 @@ def _make_env(spec: RunSpec, n_envs: int, seed: int) -> VecEnv:
 
 def run_one(spec: RunSpec, report: Callable[[int], None] | None = None) -> dict[str, Any]:
     """
-    Train one run, unless it is finished: then return its summary. A run folder left by an interrupted run is
-    deleted first, so that every run starts from scratch.
+    Train one run, unless it is finished: then return its summary. An interrupted run continues from its last
+    good checkpoint (it says so on stderr, and why it passed over a checkpoint it could not use); without one, its
+    folder is deleted and it starts again.
 
     :param spec: the run
     :param report: called with increments of env steps while training (for a progress bar)
@@ -278,36 +340,73 @@ def run_one(spec: RunSpec, report: Callable[[int], None] | None = None) -> dict[
     """
     if spec.is_done():
         return json.loads((spec.path / "done.json").read_text())
+    settings = spec.settings()
+    checkpoint = None
     if spec.path.exists():
-        shutil.rmtree(spec.path)
-    spec.path.mkdir(parents=True)
-    config = {"settings": spec.settings(), "sb3_adama": __version__, "torch": th.__version__, **package_versions()}
-    (spec.path / "config.json").write_text(json.dumps(config, indent=2))
+        checkpoint, reasons = find_checkpoint(spec.path, settings)
+        for reason in reasons:
+            print(f"{spec.name}: {reason}", file=sys.stderr)
+        if checkpoint is not None:
+            print(
+                f"{spec.name}: continuing from {checkpoint.num_timesteps:,} of {spec.timesteps:,} steps"
+                + (f" ({checkpoint.path.name}/)" if reasons else ""),
+                file=sys.stderr,
+            )
+        elif reasons:
+            print(f"{spec.name}: starting again from scratch", file=sys.stderr)
+    if checkpoint is None:
+        shutil.rmtree(spec.path, ignore_errors=True)
+        spec.path.mkdir(parents=True)
+        config = {"settings": settings, "sb3_adama": __version__, "torch": th.__version__, **package_versions()}
+        (spec.path / "config.json").write_text(json.dumps(config, indent=2))
 
-    env = _make_env(spec, spec.n_envs, spec.seed)
+    # Every copy of a DummyVecEnv replays from a seed and its episode's actions, so that a checkpoint restores it.
+    env = make_env(spec.env_id, spec.n_envs, spec.seed, dict(spec.env_kwargs), wrapper=ReplayableEnv)
     # The MPE scenarios run every evaluation episode at once, one per copy of a batched env.
     eval_env = _make_env(spec, spec.eval_episodes if is_mpe(spec.env_id) else 1, EVAL_SEED)
     from sb3_adama.common.callbacks import LearningRateLogger
 
-    model = algorithm_class(spec.algo)(
-        env=env,
-        tensorboard_log=str(spec.path / "tb") if spec.tensorboard else None,
-        seed=spec.seed,
-        device=spec.device,
-        verbose=0,
-        **spec.constructor_kwargs(),
-    )
+    algorithm = algorithm_class(spec.algo)
+    if checkpoint is None:
+        model = algorithm(
+            env=env,
+            tensorboard_log=str(spec.path / "tb") if spec.tensorboard else None,
+            seed=spec.seed,
+            device=spec.device,
+            verbose=0,
+            **spec.constructor_kwargs(),
+        )
+    else:
+        env = restore_env(env, _read_pickle(checkpoint.path / "env.pkl"))
+        model = algorithm.load(checkpoint.path / "model.zip", env=env, device=spec.device, force_reset=False)
+        load_buffer(model.replay_buffer, checkpoint.path / "buffer.npz")
+    record = checkpoint.state["record"] if checkpoint is not None else None
     recorder = EvaluationRecorder(
-        eval_env, spec.eval_freq, spec.eval_episodes, spec.path / "evaluations.csv", EVAL_SEED
+        eval_env, spec.eval_freq, spec.eval_episodes, spec.path / "evaluations.csv", EVAL_SEED, spec.timesteps, record
     )
     callbacks: list[BaseCallback] = [recorder]
     if spec.tensorboard:
         callbacks.append(LearningRateLogger(log_freq=spec.log_freq))
     if report is not None:
         callbacks.append(ProgressReporter(report, spec.timesteps // 100))
-    start = time.time()
-    model.learn(spec.timesteps, callback=callbacks, tb_log_name=spec.method)
-    wall_time = time.time() - start
+    # Training in pieces that end at the checkpoints: learn() loops while the env steps are below its target, so
+    # pieces with targets rising to the budget run the very loop one call would (checkpoints change no result).
+    first = checkpoint is None
+    while first or model.num_timesteps < spec.timesteps:
+        target = spec.timesteps
+        if spec.checkpoint_freq > 0:
+            target = min(target, (model.num_timesteps // spec.checkpoint_freq + 1) * spec.checkpoint_freq)
+        model.learn(
+            target - (0 if first else model.num_timesteps),
+            callback=callbacks,
+            tb_log_name=spec.method,
+            reset_num_timesteps=first,
+        )
+        first = False
+        if spec.checkpoint_freq > 0 and model.num_timesteps < spec.timesteps:
+            write_checkpoint(spec.path, model, env, recorder.state(), settings)
+    recorder.final_evaluation()
+    wall_time = recorder.elapsed()
     if spec.save_model:
         model.save(spec.path / "model.zip")
     env.close()
@@ -328,7 +427,15 @@ def run_one(spec: RunSpec, report: Callable[[int], None] | None = None) -> dict[
         "wall_time_s": round(wall_time, 2),
     }
     _write_atomic(spec.path / "done.json", json.dumps(summary, indent=2))
+    remove_checkpoints(spec.path)
     return summary
+
+
+def _read_pickle(path: pathlib.Path) -> Any:
+    import cloudpickle
+
+    with path.open("rb") as file:
+        return cloudpickle.load(file)
 
 
 def _write_atomic(path: pathlib.Path, text: str) -> None:
@@ -460,8 +567,8 @@ def run_experiments(
     except KeyboardInterrupt:
         bar.close()
         print(
-            f"Interrupted: {len(summaries)} run(s) finished in this call. Run the same command again to resume; "
-            "unfinished runs start again from scratch.",
+            f"Interrupted: {len(summaries)} run(s) finished in this call. Run the same command again to resume: "
+            "unfinished runs continue from their last checkpoint (or start again without one).",
             file=sys.stderr,
         )
         raise

@@ -1,0 +1,245 @@
+"""
+Checkpoints of a run, so that an interrupted run continues exactly where its last checkpoint left it.
+
+A checkpoint is a folder ``<run>/checkpoint/`` holding everything training reads from: the model (networks,
+targets, optimizers, the controller's state, the exploration schedule, every random generator: ``model.zip``), the
+filled part of the replay buffer (``buffer.npz``), the training env's state (``env.pkl``), and the run's own
+record (the evaluations so far, the episode count; ``state.json``, written last, with a checksum of every file).
+
+The env's state: the package's MPE vector env is plain numpy and is pickled whole. Any other env is made
+replayable (:class:`ReplayableEnv`): each copy starts every episode from a seed it draws from its own generator,
+and records the actions of the current episode; restoring resets a new copy with that seed and steps through those
+actions, which puts a deterministic env (MuJoCo, mpe2) in the same state bit for bit.
+
+Writing is atomic: a new checkpoint is written to ``checkpoint.tmp/`` and only then replaces ``checkpoint/``, whose
+previous content becomes ``checkpoint.prev/``; at most these two are kept. Reading checks the format version, the
+run's settings and the checksums, and falls back from the newest to the previous checkpoint, then to none.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import pathlib
+import shutil
+from typing import Any
+
+import cloudpickle
+import gymnasium as gym
+import numpy as np
+from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
+
+from sb3_adama.version import __version__
+
+# Bumped whenever what a checkpoint holds, or how, changes: older checkpoints are then refused (the run starts again).
+CHECKPOINT_FORMAT = 1
+NAMES = ("checkpoint", "checkpoint.prev")
+
+
+class ReplayableEnv(gym.Wrapper):
+    """
+    An env whose state can be saved as ``(episode seed, actions so far)`` and restored by replaying them.
+
+    ``reset(seed=s)`` re-seeds the wrapper's generator with ``s``; every reset (``seed`` or not, e.g. a vector env's
+    automatic one) then resets the env with a fresh seed drawn from that generator, so each episode's start is a
+    function of the generator's state.
+    """
+
+    def __init__(self, env: gym.Env) -> None:
+        super().__init__(env)
+        self._seeds = np.random.default_rng()
+        self._episode_seed: int | None = None
+        self._actions: list[np.ndarray] = []
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict]:
+        if seed is not None:
+            self._seeds = np.random.default_rng(seed)
+        self._episode_seed = int(self._seeds.integers(2**31 - 1))
+        self._actions = []
+        return self.env.reset(seed=self._episode_seed, options=options)
+
+    def step(self, action: Any) -> tuple[Any, Any, bool, bool, dict]:
+        self._actions.append(np.array(action, copy=True))
+        return self.env.step(action)
+
+    def replay_state(self) -> dict[str, Any]:
+        """The state to restore this copy from (small: one episode's actions)."""
+        return {
+            "generator": self._seeds.bit_generator.state,
+            "episode_seed": self._episode_seed,
+            "actions": [action.copy() for action in self._actions],
+        }
+
+    def restore(self, state: dict[str, Any]) -> None:
+        """Put this (new) copy in the saved state: reset with the episode's seed, replay the episode's actions."""
+        self._seeds = np.random.default_rng()
+        self._seeds.bit_generator.state = state["generator"]
+        self._episode_seed = state["episode_seed"]
+        self._actions = []
+        if self._episode_seed is None:
+            return
+        self.env.reset(seed=self._episode_seed)
+        for action in state["actions"]:
+            self.step(action)
+
+
+def replayable(vec_env: VecEnv) -> bool:
+    """Whether every copy of a ``DummyVecEnv`` is a :class:`ReplayableEnv` (the runner's non-MPE training envs)."""
+    return isinstance(vec_env, DummyVecEnv) and all(isinstance(env, ReplayableEnv) for env in vec_env.envs)
+
+
+def env_state(vec_env: VecEnv) -> Any:
+    if replayable(vec_env):
+        return {"replay": [env.replay_state() for env in vec_env.envs]}
+    # The package's MPE vector env (plain numpy): pickled whole.
+    return {"pickled": cloudpickle.dumps(vec_env)}
+
+
+def restore_env(vec_env: VecEnv, state: Any) -> VecEnv:
+    """The training env in the saved state: ``vec_env`` (a new one) restored in place, or the unpickled env."""
+    if "replay" in state:
+        if not replayable(vec_env) or len(vec_env.envs) != len(state["replay"]):
+            raise ValueError("the checkpoint's env copies do not match the run's env")
+        for env, copy_state in zip(vec_env.envs, state["replay"], strict=True):
+            env.restore(copy_state)
+        return vec_env
+    vec_env.close()
+    return cloudpickle.loads(state["pickled"])
+
+
+def _buffer_arrays(buffer: ReplayBuffer) -> dict[str, np.ndarray]:
+    """The buffer's per-transition arrays (first axis: ``buffer_size``), whole."""
+    return {
+        name: value
+        for name, value in vars(buffer).items()
+        if isinstance(value, np.ndarray) and value.ndim >= 1 and value.shape[0] == buffer.buffer_size
+    }
+
+
+def save_buffer(buffer: ReplayBuffer, path: pathlib.Path) -> None:
+    """The filled part of the replay buffer: a checkpoint grows with the transitions stored, not the capacity."""
+    filled = buffer.buffer_size if buffer.full else buffer.pos
+    meta = np.array(json.dumps({"pos": int(buffer.pos), "full": bool(buffer.full), "size": buffer.buffer_size}))
+    with path.open("wb") as file:
+        np.savez(file, __meta__=meta, **{name: value[:filled] for name, value in _buffer_arrays(buffer).items()})
+
+
+def load_buffer(buffer: ReplayBuffer, path: pathlib.Path) -> None:
+    with np.load(path, allow_pickle=False) as saved:
+        meta = json.loads(str(saved["__meta__"]))
+        if meta["size"] != buffer.buffer_size:
+            raise ValueError(
+                f"the checkpoint's replay buffer holds {meta['size']} transitions, the run's {buffer.buffer_size}"
+            )
+        for name, target in _buffer_arrays(buffer).items():
+            values = saved[name]
+            if values.shape[1:] != target.shape[1:] or values.dtype != target.dtype:
+                raise ValueError(f"the checkpoint's replay buffer array {name!r} has another shape or type")
+            target[: len(values)] = values
+    buffer.pos, buffer.full = meta["pos"], meta["full"]
+
+
+def _sha256(path: pathlib.Path) -> str:
+    digest = hashlib.sha256()
+    with path.open("rb") as file:
+        for block in iter(lambda: file.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+@dataclasses.dataclass
+class Checkpoint:
+    """A checkpoint found on disk and checked: its folder and its ``state.json``."""
+
+    path: pathlib.Path
+    state: dict[str, Any]
+
+    @property
+    def num_timesteps(self) -> int:
+        return int(self.state["num_timesteps"])
+
+
+def write_checkpoint(run_dir: pathlib.Path, model: Any, env: VecEnv, record: dict[str, Any], settings: Any) -> None:
+    """
+    Write a checkpoint of ``model`` (with its replay buffer) and ``env`` in ``run_dir``, atomically; keep the
+    previous one as ``checkpoint.prev``.
+
+    :param record: the run's own state to restore with it (JSON values)
+    :param settings: the run's settings (a checkpoint of other settings is refused when read)
+    """
+    tmp = run_dir / "checkpoint.tmp"
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir()
+    model.save(tmp / "model.zip")
+    save_buffer(model.replay_buffer, tmp / "buffer.npz")
+    with (tmp / "env.pkl").open("wb") as file:
+        cloudpickle.dump(env_state(env), file)
+    files = {name: _sha256(tmp / name) for name in ("model.zip", "buffer.npz", "env.pkl")}
+    state = {
+        "format": CHECKPOINT_FORMAT,
+        "sb3_adama": __version__,
+        "num_timesteps": int(model.num_timesteps),
+        "settings": settings,
+        "record": record,
+        "files": files,
+    }
+    # state.json last: a folder without it (or with a wrong checksum) is never taken for a checkpoint.
+    (tmp / "state.json").write_text(json.dumps(state))
+    current, previous = run_dir / NAMES[0], run_dir / NAMES[1]
+    if current.exists():
+        shutil.rmtree(previous, ignore_errors=True)
+        current.rename(previous)
+    tmp.rename(current)
+
+
+def check_checkpoint(path: pathlib.Path, settings: Any) -> Checkpoint:
+    """
+    :return: the checkpoint in ``path`` if it is complete, of this format and these settings
+    :raises ValueError: why it cannot be used
+    """
+    state_file = path / "state.json"
+    if not state_file.is_file():
+        raise ValueError("it is incomplete (no state.json: it was being written when the run stopped)")
+    try:
+        state = json.loads(state_file.read_text())
+    except (OSError, json.JSONDecodeError) as error:
+        raise ValueError(f"its state.json is unreadable ({error})") from None
+    if state.get("format") != CHECKPOINT_FORMAT:
+        raise ValueError(
+            f"it has checkpoint format {state.get('format')!r} (sb3-adama {state.get('sb3_adama')}), this version "
+            f"of sb3-adama reads format {CHECKPOINT_FORMAT}"
+        )
+    if state.get("settings") != settings:
+        stored, current = state.get("settings") or {}, settings
+        keys = sorted(key for key in set(stored) | set(current) if stored.get(key) != current.get(key))
+        raise ValueError(f"it was written with other settings ({', '.join(keys)})")
+    for name, digest in state.get("files", {}).items():
+        if not (path / name).is_file() or _sha256(path / name) != digest:
+            raise ValueError(f"its {name} is missing or corrupt (checksum mismatch)")
+    return Checkpoint(path, state)
+
+
+def find_checkpoint(run_dir: pathlib.Path, settings: Any) -> tuple[Checkpoint | None, list[str]]:
+    """
+    The newest usable checkpoint of a run, and why each newer one was passed over.
+
+    :return: the checkpoint (or None) and one line per checkpoint that could not be used
+    """
+    shutil.rmtree(run_dir / "checkpoint.tmp", ignore_errors=True)
+    reasons = []
+    for name in NAMES:
+        path = run_dir / name
+        if not path.exists():
+            continue
+        try:
+            return check_checkpoint(path, settings), reasons
+        except ValueError as error:
+            reasons.append(f"{name}/ cannot be used: {error}")
+    return None, reasons
+
+
+def remove_checkpoints(run_dir: pathlib.Path) -> None:
+    for name in (*NAMES, "checkpoint.tmp"):
+        shutil.rmtree(run_dir / name, ignore_errors=True)

@@ -1,0 +1,185 @@
+"""Checkpointed runs: a run stopped anywhere and continued equals the same run straight through."""
+
+import csv
+import json
+import os
+import pathlib
+import random
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+import torch as th
+from toy_envs import installed_simple_spread
+
+from sb3_adama import MADDPG
+from sb3_adama.envs.registry import resolve_env_id
+from sb3_adama.experiments.checkpoints import CHECKPOINT_FORMAT
+from sb3_adama.experiments.runner import plan_runs, run_one
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+CONF = ROOT / "docs" / "results" / "study_maddpg.yml"
+HYPERPARAMS = {"learning_starts": 200, "batch_size": 64, "exploration_episodes": 50, "buffer_size": 20_000}
+
+
+def budget(env: str) -> dict:
+    # The package's batched MPE env (pickled whole in a checkpoint) and a PettingZoo env (replayed).
+    return {"timesteps": 2400, "n_envs": 4} if env == "gt" else {"timesteps": 1200, "n_envs": 2}
+
+
+def spec_for(env: str, output: pathlib.Path, checkpoint_freq: int, **overrides):
+    env_id = resolve_env_id(env)
+    options = dict(
+        conf_file=CONF, eval_freq=300, eval_episodes=2, hyperparams=HYPERPARAMS, tensorboard=False,
+        checkpoint_freq=checkpoint_freq, **budget(env),
+    )  # fmt: skip
+    options.update(overrides)
+    (spec,) = plan_runs("maddpg", [env_id], {env_id: ["adama_adam"]}, [1], output, **options)
+    return spec
+
+
+def results(spec) -> tuple[list, dict, th.Tensor]:
+    """The run's evaluations and summary without their wall times, and its final parameters."""
+    with (spec.path / "evaluations.csv").open() as file:
+        evaluations = [{k: v for k, v in row.items() if k != "wall_time_s"} for row in csv.DictReader(file)]
+    summary = json.loads((spec.path / "done.json").read_text())
+    summary.pop("wall_time_s")
+    model = MADDPG.load(spec.path / "model.zip", device="cpu")
+    return evaluations, summary, th.cat([p.detach().flatten() for p in model.policy.parameters()])
+
+
+def assert_same(run, reference) -> None:
+    evaluations, summary, params = results(run)
+    ref_evaluations, ref_summary, ref_params = results(reference)
+    assert evaluations == ref_evaluations and summary == ref_summary
+    assert th.equal(params, ref_params)
+    assert not (run.path / "checkpoint").exists() and not (run.path / "checkpoint.prev").exists()
+
+
+@pytest.fixture(scope="module", params=["gt", "spread"])
+def straight(request, tmp_path_factory):
+    """The reference: the run straight through, without checkpoints."""
+    env = "gt" if request.param == "gt" else installed_simple_spread()
+    spec = spec_for(env, tmp_path_factory.mktemp("straight"), checkpoint_freq=0)
+    run_one(spec)
+    return env, spec
+
+
+def command(env: str, output: pathlib.Path) -> list[str]:
+    options = budget(env)
+    return [
+        sys.executable, "-m", "sb3_adama.experiments", "run", "--env", env, "--conf-file", str(CONF),
+        "--methods", "adama_adam", "--first-seed", "1", "--seeds", "1", "--timesteps", str(options["timesteps"]),
+        "--n-envs", str(options["n_envs"]), "--eval-freq", "300", "--eval-episodes", "2", "--checkpoint-freq", "400",
+        "--output", str(output), "--workers", "1", "--no-progress-bar", "--hyperparams",
+        *[f"{key}={value}" for key, value in HYPERPARAMS.items()],
+    ]  # fmt: skip
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("stop", [signal.SIGTERM, signal.SIGKILL])
+def test_a_run_stopped_at_a_random_point_and_continued_equals_the_straight_run(straight, stop, tmp_path):
+    env, reference = straight
+    env_vars = dict(os.environ, PYTHONUNBUFFERED="1", OMP_NUM_THREADS="1")
+    process = subprocess.Popen(command(env, tmp_path), stderr=subprocess.PIPE, text=True, env=env_vars)
+    run_dir = next(iter([reference.path])).relative_to(reference.path.parents[3])
+    checkpoint = tmp_path / run_dir / "checkpoint" / "state.json"
+    deadline = time.time() + 120
+    while not checkpoint.is_file():
+        assert process.poll() is None and time.time() < deadline, process.stderr.read()
+        time.sleep(0.02)
+    time.sleep(random.Random(stop).uniform(0.0, 1.0))  # somewhere after the first checkpoint
+    process.send_signal(stop)
+    process.wait(timeout=60)
+    assert not (tmp_path / run_dir / "done.json").is_file(), "the run finished before it was stopped"
+    resumed = subprocess.run(command(env, tmp_path), capture_output=True, text=True, env=env_vars, timeout=180)
+    assert resumed.returncode == 0, resumed.stderr
+    assert "continuing from" in resumed.stderr and f"of {budget(env)['timesteps']:,} steps" in resumed.stderr
+    assert_same(spec_for(env, tmp_path, checkpoint_freq=400), reference)
+
+
+class StopAfter:
+    """A progress report that interrupts the run (as Ctrl-C would) once it has trained ``steps`` env steps."""
+
+    def __init__(self, steps: int) -> None:
+        self.steps, self.done = steps, 0
+
+    def __call__(self, increment: int) -> None:
+        self.done += increment
+        if self.done >= self.steps:
+            raise KeyboardInterrupt
+
+
+def interrupted(env: str, output: pathlib.Path, steps: int):
+    spec = spec_for(env, output, checkpoint_freq=400)
+    with pytest.raises(KeyboardInterrupt):
+        run_one(spec, report=StopAfter(steps))
+    return spec
+
+
+def test_checkpointing_changes_no_result(straight, tmp_path):
+    env, reference = straight
+    spec = spec_for(env, tmp_path, checkpoint_freq=400)
+    run_one(spec)
+    assert_same(spec, reference)
+
+
+def test_a_corrupt_checkpoint_falls_back_to_the_previous_one(straight, tmp_path, capsys):
+    env, reference = straight
+    spec = interrupted(env, tmp_path, steps=budget(env)["timesteps"] * 3 // 4)
+    assert (spec.path / "checkpoint.prev" / "state.json").is_file()
+    model_file = spec.path / "checkpoint" / "model.zip"
+    model_file.write_bytes(model_file.read_bytes()[:-100])  # truncated, as a full disk would leave it
+    run_one(spec)
+    err = capsys.readouterr().err
+    assert "checkpoint/ cannot be used: its model.zip is missing or corrupt" in err
+    assert "continuing from" in err and "(checkpoint.prev/)" in err
+    assert_same(spec, reference)
+
+
+def test_partial_and_other_format_checkpoints_are_passed_over_and_the_run_starts_again(straight, tmp_path, capsys):
+    env, reference = straight
+    spec = interrupted(env, tmp_path, steps=budget(env)["timesteps"] * 3 // 4)
+    (spec.path / "checkpoint" / "state.json").unlink()  # stopped while writing it
+    state_file = spec.path / "checkpoint.prev" / "state.json"
+    state = json.loads(state_file.read_text())
+    state_file.write_text(json.dumps({**state, "format": CHECKPOINT_FORMAT + 1, "sb3_adama": "9.9"}))
+    run_one(spec)
+    err = capsys.readouterr().err
+    assert "checkpoint/ cannot be used: it is incomplete" in err
+    assert f"checkpoint.prev/ cannot be used: it has checkpoint format {CHECKPOINT_FORMAT + 1}" in err
+    assert "starting again from scratch" in err
+    assert_same(spec, reference)
+
+
+def test_a_checkpoint_of_other_settings_is_not_used_and_finished_runs_are_untouched(tmp_path, capsys):
+    finished = spec_for("gt", tmp_path / "a", checkpoint_freq=400)
+    run_one(finished)
+    done_before = (finished.path / "done.json").stat().st_mtime_ns
+    spec = interrupted("gt", tmp_path / "b", steps=1800)
+    other = spec_for("gt", tmp_path / "b", checkpoint_freq=400, hyperparams={**HYPERPARAMS, "batch_size": 32})
+    assert other.path == spec.path
+    run_one(other)
+    err = capsys.readouterr().err
+    assert "cannot be used: it was written with other settings (model_kwargs)" in err
+    assert "starting again from scratch" in err
+    assert json.loads((other.path / "config.json").read_text())["settings"] == other.settings()
+    assert (finished.path / "done.json").stat().st_mtime_ns == done_before
+    assert run_one(finished)["final_mean_return"] == json.loads((finished.path / "done.json").read_text())[
+        "final_mean_return"
+    ]
+
+
+def test_checkpoints_keep_at_most_two_and_only_the_filled_buffer(tmp_path):
+    spec = interrupted("gt", tmp_path, steps=2000)
+    names = sorted(path.name for path in spec.path.iterdir() if path.name.startswith("checkpoint"))
+    assert names == ["checkpoint", "checkpoint.prev"]
+    state = json.loads((spec.path / "checkpoint" / "state.json").read_text())
+    with np.load(spec.path / "checkpoint" / "buffer.npz") as buffer:
+        # Transitions stored so far (4 copies per step), not the buffer's capacity of 20,000.
+        assert len(buffer["observations"]) == state["num_timesteps"] // 4 < 20_000
+    progress = json.loads((spec.path / "progress.json").read_text())
+    assert progress["budget"] == 2400 and progress["steps_per_second"] > 0 and progress["eta_seconds"] is not None
