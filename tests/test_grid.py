@@ -6,6 +6,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 
 import optuna
@@ -42,11 +43,14 @@ def grid_command(output, *extra):
     ]  # fmt: skip
 
 
-def test_two_workers_on_one_sqlite_storage_survive_killing_one(tmp_path):
+def two_workers_survive_killing_one(tmp_path: pathlib.Path, storage: str) -> optuna.Study:
+    """Two grid workers as separate processes on one storage, the first killed (SIGKILL) in its second trial."""
     env = dict(os.environ, PYTHONUNBUFFERED="1")
+    tmp_path.mkdir(parents=True, exist_ok=True)
     logs = [open(tmp_path / f"worker_{k}.log", "w") for k in range(2)]
+    extra = ["--storage", storage]
     doomed, survivor = (
-        subprocess.Popen(grid_command(tmp_path), stdout=log, stderr=subprocess.STDOUT, env=env) for log in logs
+        subprocess.Popen(grid_command(tmp_path, *extra), stdout=log, stderr=subprocess.STDOUT, env=env) for log in logs
     )
     try:
         # Kill the first worker in the middle of its second trial: its first trial is finished by then.
@@ -68,16 +72,100 @@ def test_two_workers_on_one_sqlite_storage_survive_killing_one(tmp_path):
 
     killed_log = (tmp_path / "worker_0.log").read_text()
     assert killed_log.count("finished") == 1 and killed_log.count("started") == 2
-    study = optuna.load_study(study_name=STUDY, storage=f"sqlite:///{tmp_path / 'optuna.db'}")
+    study = optuna.load_study(study_name=STUDY, storage=make_storage(storage))
     complete = [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
-    pairs = {(t.params["critic_lr"], t.params["actor_lr_norm"]) for t in complete}
-    assert pairs == {(0.004, 0.002), (0.004, 0.004), (0.008, 0.002), (0.008, 0.004)}
+    pairs = [(t.params["critic_lr"], t.params["actor_lr_norm"]) for t in complete]
+    # Every pair has exactly one finished trial.
+    assert sorted(pairs) == [(0.004, 0.002), (0.004, 0.004), (0.008, 0.002), (0.008, 0.004)]
     # The killed worker's trial went stale, was failed and trained again by the survivor; nothing else failed.
     failed = [t for t in study.trials if t.state == optuna.trial.TrialState.FAIL]
     assert len(failed) == 1 and len(complete) == 4
     retried = [t for t in complete if t.system_attrs.get("failed_trial") == failed[0].number]
     assert len(retried) == 1 and retried[0].params == failed[0].params
     assert (tmp_path / STUDY / "trials.csv").is_file()
+    return study
+
+
+def test_two_workers_on_one_sqlite_storage_survive_killing_one(tmp_path):
+    two_workers_survive_killing_one(tmp_path, f"sqlite:///{tmp_path / 'optuna.db'}")
+
+
+def _as_server_user(command: list[str]) -> list[str]:
+    """PostgreSQL's server refuses to run as root: as root, run it as the ``postgres`` (or ``nobody``) user."""
+    if os.geteuid() != 0:
+        return command
+    import pwd
+
+    user = next(name for name in ("postgres", "nobody") if _has_user(pwd, name))
+    return ["runuser", "-u", user, "--", *command]
+
+
+def _has_user(pwd, name: str) -> bool:
+    try:
+        pwd.getpwnam(name)
+    except KeyError:
+        return False
+    return True
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+@pytest.fixture
+def postgres_url():
+    """A throwaway PostgreSQL server in a temporary folder, and the URL of an empty database on it."""
+    binaries = [shutil.which(name) for name in ("initdb", "pg_ctl", "postgres")]
+    if not all(binaries):
+        pytest.skip("no PostgreSQL server binaries (initdb, pg_ctl, postgres) on PATH")
+    pytest.importorskip("psycopg", reason="the postgres extra's driver (psycopg) is not installed")
+    # Not under pytest's temporary folder, which only root may enter: the server may run as another user.
+    root = pathlib.Path(tempfile.mkdtemp(prefix="sb3-adama-postgres-"))
+    data, sockets = root / "data", root / "sockets"
+    sockets.mkdir()
+    if os.geteuid() == 0:
+        import pwd
+
+        user = next(name for name in ("postgres", "nobody") if _has_user(pwd, name))
+        entry = pwd.getpwnam(user)
+        for path in (root, sockets):
+            os.chown(path, entry.pw_uid, entry.pw_gid)
+    port = _free_port()
+    subprocess.run(
+        _as_server_user(["initdb", "-D", str(data), "-U", "grid", "-A", "trust", "--no-sync", "-E", "UTF8"]),
+        check=True, capture_output=True, timeout=120,
+    )  # fmt: skip
+    options = f"-p {port} -k {sockets} -c listen_addresses=127.0.0.1 -c fsync=off -c max_connections=50"
+    subprocess.run(
+        _as_server_user(["pg_ctl", "-D", str(data), "-o", options, "-l", str(root / "server.log"), "-w", "start"]),
+        check=True, capture_output=True, timeout=120,
+    )  # fmt: skip
+    try:
+        import psycopg
+
+        with psycopg.connect(f"host=127.0.0.1 port={port} user=grid dbname=postgres", autocommit=True) as connection:
+            connection.execute("CREATE DATABASE grid")
+        yield f"postgresql://grid@127.0.0.1:{port}/grid"
+    finally:
+        subprocess.run(
+            _as_server_user(["pg_ctl", "-D", str(data), "-m", "immediate", "-w", "stop"]), capture_output=True, timeout=60
+        )
+        shutil.rmtree(root, ignore_errors=True)
+
+
+def test_two_workers_on_a_postgresql_server_survive_killing_one_and_agree_with_one_worker(postgres_url, tmp_path):
+    study = two_workers_survive_killing_one(tmp_path / "shared", postgres_url)
+    # The same grid by one worker alone (its own SQLite file): the same best pair.
+    alone = tmp_path / "alone"
+    code = subprocess.run(grid_command(alone), capture_output=True, text=True, timeout=240)
+    assert code.returncode == 0, code.stderr[-2000:]
+    single = optuna.load_study(study_name=STUDY, storage=f"sqlite:///{alone / 'optuna.db'}")
+    assert study.best_trial.params == single.best_trial.params
+    assert study.best_value == single.best_value
 
 
 @pytest.mark.parametrize("stop", [signal.SIGTERM, signal.SIGKILL])

@@ -15,6 +15,7 @@ Each worker exits when every pair has a finished trial.
 from __future__ import annotations
 
 import dataclasses
+import importlib.util
 import itertools
 import json
 import math
@@ -117,6 +118,21 @@ def _optuna() -> Any:
     return optuna
 
 
+def database_url(url: str) -> str:
+    """
+    ``postgresql://...`` for the PostgreSQL driver that is installed: SQLAlchemy reads a bare ``postgresql://`` as
+    psycopg2; the ``postgres`` extra installs psycopg 3, whose URL is ``postgresql+psycopg://``.
+    """
+    if url.startswith("postgresql://") and importlib.util.find_spec("psycopg2") is None:
+        if importlib.util.find_spec("psycopg") is None:
+            raise ImportError(
+                f'--storage {url!r} needs a PostgreSQL driver: pip install -e ".[postgres]" (psycopg) on every '
+                "machine that runs a worker."
+            )
+        return "postgresql+psycopg://" + url[len("postgresql://") :]
+    return url
+
+
 def make_storage(
     url: str, heartbeat_interval: int | None = None, grace_period: int | None = None, max_retry: int = 3
 ) -> Any:
@@ -134,6 +150,7 @@ def make_storage(
             f"--storage {url!r} is neither an Optuna storage URL (sqlite:///grid.db, postgresql://user@host/db, "
             "mysql://...) nor a journal file path ending in .log."
         )
+    url = database_url(url)
     engine_kwargs: dict[str, Any] = {}
     if url.startswith("sqlite:///"):
         pathlib.Path(url[len("sqlite:///") :]).parent.mkdir(parents=True, exist_ok=True)
