@@ -178,3 +178,15 @@ def test_a_pettingzoo_module_is_an_env_for_the_runner():
     assert resolve_env_id("gt") == "sb3_adama/GoingTogether-v0"
     with pytest.raises(ValueError, match="module with parallel_env"):
         resolve_env_id("mpe2.no_such_module")
+
+
+def test_omp_num_threads_caps_the_cores_runs_use(monkeypatch):
+    from sb3_adama.experiments.runner import available_cores
+
+    monkeypatch.delenv("OMP_NUM_THREADS", raising=False)
+    all_cores = available_cores()
+    assert all_cores == len(os.sched_getaffinity(0))
+    monkeypatch.setenv("OMP_NUM_THREADS", "1")  # a run started beside another training
+    assert available_cores() == 1
+    monkeypatch.setenv("OMP_NUM_THREADS", str(all_cores + 8))  # never more than there are
+    assert available_cores() == all_cores

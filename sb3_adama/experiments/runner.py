@@ -486,10 +486,19 @@ def _write_csv(path: pathlib.Path, fields: Sequence[str], rows: list[dict[str, A
 
 
 def available_cores() -> int:
+    """
+    The cores the runs may use: those of this process's affinity, or fewer where ``OMP_NUM_THREADS`` says so (a
+    run started beside other work, e.g. ``OMP_NUM_THREADS=1`` next to another training, must not spread its torch
+    threads over cores that are busy: OpenMP's threads then spin against each other and training slows many times).
+    """
     try:
-        return len(os.sched_getaffinity(0))
+        cores = len(os.sched_getaffinity(0))
     except AttributeError:
-        return os.cpu_count() or 1
+        cores = os.cpu_count() or 1
+    requested = os.environ.get("OMP_NUM_THREADS", "")
+    if requested.isdigit() and int(requested) > 0:
+        cores = min(cores, int(requested))
+    return cores
 
 
 _progress: Any = None  # in a worker process: the queue its runs report env steps to
