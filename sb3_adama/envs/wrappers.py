@@ -1,5 +1,6 @@
 """Adapters from PettingZoo multi-agent envs to the single-agent Gymnasium API that SB3 trains on."""
 
+import math
 from typing import Any, SupportsFloat
 
 import gymnasium as gym
@@ -153,27 +154,42 @@ class JointActionWrapper(gym.Env):
             [box.shape[0] for box in action_boxes],
             state_dim=state_dim,
         )
+        # Per step, without recomputing: each agent's action slice, shape and dtype, and each observation's slice.
+        self._action_parts = [
+            (agent, start, stop, space.shape, space.dtype)
+            for agent, (start, stop), space in zip(
+                self.agents, self.agent_layout["action_slices"], self._agent_action_spaces, strict=True
+            )
+        ]
+        self._obs_parts = [(agent, start, stop) for agent, (start, stop) in zip(
+            self.agents, self.agent_layout["obs_slices"], strict=True
+        )]  # fmt: skip
+        self._obs_size = self.observation_space.shape[0]
         self.metadata = dict(getattr(env, "metadata", {}))
         self.render_mode = getattr(env, "render_mode", None)
 
     def _joint_obs(self, observations: dict[str, Any]) -> np.ndarray:
-        missing = [agent for agent in self.agents if agent not in observations]
-        if missing:
+        # A new array every call, filled in place (it shares no memory with the env's observations).
+        joint = np.empty(self._obs_size, dtype=np.float32)
+        try:
+            for agent, start, stop in self._obs_parts:
+                joint[start:stop] = np.ravel(observations[agent])
+        except KeyError:
+            missing = [agent for agent in self.agents if agent not in observations]
             raise ValueError(
                 f"Agents {missing} have no observation: the agent set changed during the episode. "
                 "JointActionWrapper needs every agent present until the episode ends; wrap the env so that "
                 "finished agents keep acting (or end the episode for all agents at once)."
-            )
-        parts = [np.asarray(observations[agent], dtype=np.float32).reshape(-1) for agent in self.agents]
+            ) from None
         if self.append_state:
-            state = np.asarray(self.parallel_env.state(), dtype=np.float32).reshape(-1)
+            state = np.ravel(self.parallel_env.state())
             if state.shape[0] != self._state_dim:
                 raise ValueError(
                     f"The env's state() has {state.shape[0]} entries, but its state box has {self._state_dim}. "
                     "Pass the right box as JointActionWrapper(..., state_space=spaces.Box(...))."
                 )
-            parts.append(state)
-        return np.concatenate(parts)
+            joint[self._obs_size - self._state_dim :] = state
+        return joint
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict]:
         super().reset(seed=seed)
@@ -190,16 +206,14 @@ class JointActionWrapper(gym.Env):
         action = np.asarray(action).reshape(-1)
         if action.shape != self.action_space.shape:
             raise ValueError(f"Expected a joint action of shape {self.action_space.shape}, got {action.shape}.")
+        # Copies (astype), so that an env that keeps its actions cannot see them change.
         actions = {
-            agent: action[start:stop].reshape(space.shape).astype(space.dtype)
-            for agent, (start, stop), space in zip(
-                self.agents, self.agent_layout["action_slices"], self._agent_action_spaces
-            )
+            agent: action[start:stop].reshape(shape).astype(dtype) for agent, start, stop, shape, dtype in self._action_parts
         }
         observations, rewards, terminations, truncations, infos = self.parallel_env.step(actions)
         agent_rewards = {agent: float(rewards.get(agent, 0.0)) for agent in self.agents}
-        values = list(agent_rewards.values())
-        team_reward = float(np.sum(values)) if self.reward_mode == "sum" else float(np.mean(values))
+        total = math.fsum(agent_rewards.values())
+        team_reward = total if self.reward_mode == "sum" else total / len(self.agents)
         terminated = any(bool(terminations.get(agent, False)) for agent in self.agents)
         truncated = any(bool(truncations.get(agent, False)) for agent in self.agents)
         if not (terminated or truncated):

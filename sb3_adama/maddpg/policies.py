@@ -93,6 +93,136 @@ class Actor(nn.Module):
         return th.zeros_like(output) if dx is None else dx
 
 
+# Layers applied elementwise: on zero-padded units they cannot change the real ones.
+ELEMENTWISE_ACTIVATIONS = (
+    nn.ReLU, nn.LeakyReLU, nn.PReLU, nn.ReLU6, nn.Hardtanh, nn.Identity, nn.Tanh, nn.Sigmoid, nn.ELU, nn.SELU,
+    nn.CELU, nn.GELU, nn.SiLU, nn.Mish, nn.Softplus, nn.Hardswish, nn.Hardsigmoid, nn.Tanhshrink, nn.Softsign,
+)  # fmt: skip
+
+
+class BatchedActors:
+    """
+    Every actor in one batched forward, for acting (``predict``, exploration, evaluation): one ``baddbmm`` per layer
+    over weights stacked from ``actors``, instead of one small module call per actor and layer.
+
+    ``actors`` stay the only parameters: the stacked weights are copies, never trained, rebuilt when an actor's
+    parameter changed (an optimizer step, ``load``, ``set_parameters``, ``to(device)``; detected from the tensors'
+    version counters, so nothing has to remember to refresh them). Agents whose observation or action sizes differ
+    are batched too: inputs are zero-padded to the largest observation, weights to the largest layer (zero rows and
+    columns), and each agent's action is sliced out. A padded unit's pre-activation is 0 and its outgoing weights are
+    0, so no padding reaches a real output; the actions are the loop's up to the summation order of the matrix
+    products (torch's batched kernel and its per-matrix one add the same terms in another order: a few units in the
+    last place).
+
+    :param actors: the actors (:class:`Actor`, or any ``nn.Sequential`` of ``nn.Linear`` and elementwise activations
+        under ``mu``), all with the same layer kinds in the same order
+    :param obs_slices: each agent's slice of the joint observation
+    :param action_slices: each agent's slice of the joint action
+    """
+
+    def __init__(
+        self, actors: nn.ModuleList, obs_slices: list[tuple[int, int]], action_slices: list[tuple[int, int]]
+    ) -> None:
+        self.actors = actors
+        self.obs_slices = [(int(a), int(b)) for a, b in obs_slices]
+        self.action_slices = [(int(a), int(b)) for a, b in action_slices]
+        self._key: tuple | None = None
+        self._modules: tuple = ()
+        self._params: list[th.Tensor] = []
+
+    @staticmethod
+    def supports(actors: nn.ModuleList) -> bool:
+        """Whether the actors are MLPs of the same layer kinds that can be stacked."""
+        kinds = []
+        for actor in actors:
+            layers = getattr(actor, "mu", None)
+            if not isinstance(layers, nn.Sequential):
+                return False
+            if not all(isinstance(layer, (nn.Linear, *ELEMENTWISE_ACTIVATIONS)) for layer in layers):
+                return False
+            if any(isinstance(layer, nn.PReLU) and layer.num_parameters != 1 for layer in layers):
+                return False
+            kinds.append([type(layer) for layer in layers])
+        return bool(kinds) and all(kind == kinds[0] for kind in kinds)
+
+    def _version(self) -> tuple:
+        # Which modules, then each parameter's storage and in-place version (optimizer steps and load_state_dict
+        # write in place; to() and .data swap the storage). Cheap: no walk over the module tree per call.
+        modules = tuple(map(id, self.actors))
+        if modules != self._modules:
+            self._modules = modules
+            self._params = list(self.actors.parameters())
+        return modules, tuple((p._version, p.data_ptr(), p.dtype) for p in self._params)
+
+    def _build(self) -> None:
+        n = len(self.actors)
+        layers = [list(actor.mu) for actor in self.actors]
+        reference = next(self.actors.parameters())
+        self._steps: list[tuple[str, Any]] = []
+        for k, layer in enumerate(layers[0]):
+            if isinstance(layer, nn.Linear):
+                linears = [agent_layers[k] for agent_layers in layers]
+                in_size = max(linear.in_features for linear in linears)
+                out_size = max(linear.out_features for linear in linears)
+                # (agents, out, in), used transposed: each agent's matrix is then laid out as nn.Linear's weight.
+                weight = reference.new_zeros((n, out_size, in_size))
+                bias = reference.new_zeros((n, 1, out_size))
+                for i, linear in enumerate(linears):
+                    weight[i, : linear.out_features, : linear.in_features] = linear.weight.detach()
+                    if linear.bias is not None:
+                        bias[i, 0, : linear.out_features] = linear.bias.detach()
+                self._steps.append(("linear", (bias, weight.transpose(1, 2))))
+            else:
+                # Elementwise, and the same module kind for every agent; parametrised ones (PReLU, one weight)
+                # need each agent's own copy.
+                if any(True for _ in layer.parameters()):
+                    self._steps.append(("per_agent", [agent_layers[k] for agent_layers in layers]))
+                else:
+                    self._steps.append(("shared", layer))
+        obs_sizes = [stop - start for start, stop in self.obs_slices]
+        action_sizes = [stop - start for start, stop in self.action_slices]
+        self._in_size, self._out_size = max(obs_sizes), max(action_sizes)
+        contiguous = all(start == self.obs_slices[0][0] + i * obs_sizes[0] for i, (start, _) in enumerate(self.obs_slices))
+        self._equal_obs = contiguous and len(set(obs_sizes)) == 1
+        self._equal_actions = len(set(action_sizes)) == 1
+        if not self._equal_obs:
+            # Agent i's padded input: its observation, then zeros (index 0, masked out).
+            index = th.zeros((n, self._in_size), dtype=th.long, device=reference.device)
+            mask = reference.new_zeros((n, self._in_size))
+            for i, (start, stop) in enumerate(self.obs_slices):
+                index[i, : stop - start] = th.arange(start, stop, device=reference.device)
+                mask[i, : stop - start] = 1
+            self._obs_index, self._obs_mask = index, mask
+        if not self._equal_actions:
+            self._action_index = th.cat(
+                [th.arange(i * self._out_size, i * self._out_size + size, device=reference.device)
+                 for i, size in enumerate(action_sizes)]  # fmt: skip
+            )
+        self._key = self._version()
+
+    def __call__(self, obs: th.Tensor) -> th.Tensor:
+        """The joint action for joint observations ``obs`` of shape ``(batch, obs_dim)``; no gradients."""
+        if self._key != self._version():
+            self._build()
+        n, batch = len(self.obs_slices), obs.shape[0]
+        with th.no_grad():
+            if self._equal_obs:
+                start = self.obs_slices[0][0]
+                x = obs[:, start : start + n * self._in_size].reshape(batch, n, self._in_size).transpose(0, 1)
+            else:
+                x = (obs[:, self._obs_index] * self._obs_mask).transpose(0, 1)
+            for kind, step in self._steps:
+                if kind == "linear":
+                    bias, weight = step
+                    x = th.baddbmm(bias, x, weight)
+                elif kind == "shared":
+                    x = step(x)
+                else:
+                    x = th.stack([layer(x[i]) for i, layer in enumerate(step)])
+            joint = x.transpose(0, 1).reshape(batch, n * self._out_size)
+            return joint if self._equal_actions else joint[:, self._action_index]
+
+
 class JointCritic(nn.Module):
     """
     The single shared critic Q(o, a) of MADDPG (paper, Section 3.1, Figure 1).
@@ -248,6 +378,24 @@ class MADDPGPolicy(BasePolicy):
     def forward(self, obs: th.Tensor, deterministic: bool = True) -> th.Tensor:
         return self.joint_action(self.actors, obs, self.agent_layout["obs_slices"])
 
+    def act(self, obs: th.Tensor) -> th.Tensor:
+        """
+        The joint action for acting, without gradients: every actor in one batched forward
+        (:class:`BatchedActors`) where the actors allow it, else :meth:`forward`.
+        """
+        batched = self.__dict__.get("_batched_actors")
+        if batched is None or (batched is not False and batched.actors is not self.actors):
+            batched = False
+            if BatchedActors.supports(self.actors):
+                layout = self.agent_layout
+                batched = BatchedActors(self.actors, layout["obs_slices"], layout["action_slices"])
+            # Not an attribute nn.Module tracks: the stacked weights are no parameters and are not saved.
+            self.__dict__["_batched_actors"] = batched
+        if batched is False:
+            with th.no_grad():
+                return self(obs)
+        return batched(obs)
+
     def forward_with_inputs(self, obs: th.Tensor) -> tuple[th.Tensor, list[tuple[th.Tensor, list[th.Tensor]]]]:
         """The joint action, and for each actor its action and layer inputs (for ``Actor.jvp``)."""
         caches = [actor.forward_with_inputs(obs[:, start:stop]) for actor, (start, stop) in zip(self.actors, self.agent_layout["obs_slices"])]
@@ -258,7 +406,7 @@ class MADDPGPolicy(BasePolicy):
 
     def _predict(self, observation: PyTorchObs, deterministic: bool = True) -> th.Tensor:
         # Exploration noise is added by MADDPG while collecting; the policy itself is deterministic.
-        return self(observation.float())  # type: ignore[union-attr]
+        return self.act(observation.float())  # type: ignore[union-attr]
 
     def set_training_mode(self, mode: bool) -> None:
         self.actors.train(mode)

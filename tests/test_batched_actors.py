@@ -1,0 +1,87 @@
+"""Acting runs every actor in one batched forward: the same actions as the loop over the actors, always current."""
+
+import numpy as np
+import pytest
+import torch as th
+from toy_envs import make_toy_env
+
+from sb3_adama import DOP, MADDPG
+from sb3_adama.maddpg.policies import BatchedActors
+
+LAYOUTS = {
+    "equal": dict(n_agents=3),
+    "heterogeneous": dict(n_agents=3, obs_sizes=[3, 7, 5], action_sizes=[1, 4, 2]),
+    "with state": dict(n_agents=2, obs_sizes=[4, 6], action_sizes=[3, 2], append_state=True),
+}
+
+
+def model_for(layout: str, **kwargs) -> MADDPG:
+    return MADDPG("MlpPolicy", make_toy_env(**LAYOUTS[layout]), seed=0, learning_starts=50, batch_size=16, **kwargs)
+
+
+def loop_actions(policy, obs: th.Tensor) -> th.Tensor:
+    with th.no_grad():
+        return policy.joint_action(policy.actors, obs, policy.agent_layout["obs_slices"])
+
+
+@pytest.mark.parametrize("layout", list(LAYOUTS))
+@pytest.mark.parametrize("dtype", [th.float64, th.float32])
+@pytest.mark.parametrize("batch", [1, 5, 1024])
+def test_batched_actions_are_the_loops(layout, dtype, batch):
+    policy = model_for(layout).policy.to(dtype)
+    assert isinstance(policy.__dict__.get("_batched_actors"), (BatchedActors, type(None)))
+    obs = th.randn(batch, policy.observation_space.shape[0], dtype=dtype, generator=th.Generator().manual_seed(1))
+    batched, loop = policy.act(obs), loop_actions(policy, obs)
+    assert batched.dtype == dtype and batched.shape == loop.shape
+    # The same terms summed in another order by the batched matrix product: a few units in the last place.
+    eps = th.finfo(dtype).eps
+    assert th.allclose(batched, loop, rtol=8 * eps, atol=8 * eps), (batched - loop).abs().max()
+    assert isinstance(policy.__dict__["_batched_actors"], BatchedActors)
+
+
+def test_the_batched_weights_follow_every_change_of_the_actors(tmp_path):
+    model = model_for("heterogeneous")
+    policy = model.policy
+    obs = th.randn(4, policy.observation_space.shape[0])
+    before = policy.act(obs)
+    model.learn(300)  # optimizer steps change the actors in place
+    after_training = policy.act(obs)
+    assert not th.allclose(before, after_training)
+    assert th.allclose(after_training, loop_actions(policy, obs), atol=1e-6)
+    model.save(tmp_path / "model.zip")
+    # set_parameters from other weights, and load of a saved model.
+    fresh = model_for("heterogeneous")
+    fresh.policy.act(obs)
+    fresh.set_parameters(str(tmp_path / "model.zip"))
+    assert th.allclose(fresh.policy.act(obs), after_training, atol=1e-6)
+    loaded = MADDPG.load(tmp_path / "model.zip")
+    assert th.allclose(loaded.policy.act(obs), after_training, atol=1e-6)
+    with th.no_grad():
+        policy.actors[1].mu[0].weight.add_(1.0)  # a hand edit of one actor
+    assert th.allclose(policy.act(obs), loop_actions(policy, obs), atol=1e-6)
+
+
+def test_the_batched_weights_are_no_parameters_and_predict_uses_them():
+    model = model_for("equal")
+    names_before = [name for name, _ in model.policy.named_parameters()]
+    obs = np.random.default_rng(0).standard_normal((2, model.observation_space.shape[0])).astype(np.float32)
+    action, _ = model.predict(obs, deterministic=True)
+    assert isinstance(model.policy.__dict__["_batched_actors"], BatchedActors)
+    assert [name for name, _ in model.policy.named_parameters()] == names_before
+    assert "_batched_actors" not in model.policy.state_dict()
+    expected = loop_actions(model.policy, th.as_tensor(obs)).numpy()
+    np.testing.assert_allclose(action, model.policy.unscale_action(expected), atol=1e-6)
+
+
+def test_dop_acts_batched_too():
+    model = DOP("MlpPolicy", make_toy_env(**LAYOUTS["heterogeneous"]), seed=0)
+    obs = th.randn(3, model.observation_space.shape[0])
+    assert th.allclose(model.policy.act(obs), loop_actions(model.policy, obs), atol=1e-6)
+
+
+def test_actors_that_cannot_be_stacked_fall_back_to_the_loop():
+    model = model_for("equal", policy_kwargs=dict(activation_fn=th.nn.Tanh))
+    model.policy.actors[0].mu.insert(1, th.nn.LayerNorm(64))  # not elementwise
+    assert not BatchedActors.supports(model.policy.actors)
+    obs = th.randn(2, model.observation_space.shape[0])
+    assert th.equal(model.policy.act(obs), loop_actions(model.policy, obs))
