@@ -57,7 +57,9 @@ def main() -> None:
     learning_starts = 1024
 
     settings = [("JointActionWrapper, 1 env", lambda: gym.make("sb3_adama/GoingTogether-v0"))]
-    settings += [(f"make_vec_env, {n} copies", lambda n=n: make_vec_env("going_together", n, seed=0)) for n in args.n_envs]
+    settings += [
+        (f"make_vec_env, {n} copies", lambda n=n: make_vec_env("going_together", n, seed=0)) for n in args.n_envs
+    ]
     print(f"going together, {steps} env steps, AdaMa (Adam), batch 1024, one gradient step per finished episode, "
           f"{args.threads} torch thread(s)\n")
     print("| env | env steps / s | gradient steps / s | wall time outside gradient steps |")

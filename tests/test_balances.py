@@ -14,11 +14,11 @@ NASTY = [0.0, -3.0, float("nan"), float("inf"), -float("inf"), 1e308, 1e-308, 5e
 
 
 def check_rates(controller: AdaMa) -> None:
-    l, eps = controller.l, controller.epsilon
+    budget, eps = controller.l, controller.epsilon
     lrs = controller.actor_lrs
     assert math.isfinite(controller.critic_lr) and np.all(np.isfinite(lrs)) and np.all(lrs >= 0)
-    assert l * eps * (1 - 1e-9) <= controller.critic_lr <= l * (1 - eps) * (1 + 1e-9)
-    assert math.isclose(controller.critic_lr + np.linalg.norm(lrs), l, rel_tol=1e-9)
+    assert budget * eps * (1 - 1e-9) <= controller.critic_lr <= budget * (1 - eps) * (1 + 1e-9)
+    assert math.isclose(controller.critic_lr + np.linalg.norm(lrs), budget, rel_tol=1e-9)
 
 
 @pytest.mark.parametrize("balance", BALANCES)

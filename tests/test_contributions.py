@@ -57,7 +57,9 @@ def actor_step_directions(model, obs):
         for p, gi in zip(group["params"], g):
             p.grad = -gi
     optimizer.step()
-    directions = [[(p.detach() - b) / lr for p, b in zip(actor.parameters(), bs)] for actor, bs in zip(model.actors, before)]
+    directions = [
+        [(p.detach() - b) / lr for p, b in zip(actor.parameters(), bs)] for actor, bs in zip(model.actors, before)
+    ]
     with th.no_grad():
         for actor, bs in zip(model.actors, before):
             for p, b in zip(actor.parameters(), bs):
@@ -227,7 +229,9 @@ def test_lookahead_is_the_derivative_of_the_linearised_q_gain():
         return value
 
     small = np.full(3, 1e-4)
-    fd_actual = np.array([(actual(small + np.eye(3)[i] * step) - actual(small - np.eye(3)[i] * step)) / (2 * step) for i in range(3)])
+    fd_actual = np.array(
+        [(actual(small + np.eye(3)[i] * step) - actual(small - np.eye(3)[i] * step)) / (2 * step) for i in range(3)]
+    )
     np.testing.assert_allclose(d_small, fd_actual, rtol=1e-2)
 
 

@@ -151,9 +151,8 @@ def postgres_url():
             connection.execute("CREATE DATABASE grid")
         yield f"postgresql://grid@127.0.0.1:{port}/grid"
     finally:
-        subprocess.run(
-            _as_server_user(["pg_ctl", "-D", str(data), "-m", "immediate", "-w", "stop"]), capture_output=True, timeout=60
-        )
+        stop = ["pg_ctl", "-D", str(data), "-m", "immediate", "-w", "stop"]
+        subprocess.run(_as_server_user(stop), capture_output=True, timeout=60)
         shutil.rmtree(root, ignore_errors=True)
 
 

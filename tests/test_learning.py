@@ -20,6 +20,8 @@ def test_adama_beats_random_actions_on_going_together():
     model = MADDPG("MlpPolicy", make_vec_env("going_together", 1, seed=0), seed=0, exploration_episodes=500)
     model.learn(8_000)
     trained, _ = evaluate_policy(model, make_vec_env("going_together", 1, seed=100), n_eval_episodes=50, warn=False)
-    random, _ = evaluate_policy(RandomPolicy(4, 0), make_vec_env("going_together", 1, seed=100), n_eval_episodes=50, warn=False)
+    random, _ = evaluate_policy(
+        RandomPolicy(4, 0), make_vec_env("going_together", 1, seed=100), n_eval_episodes=50, warn=False
+    )
     # Random actions score about -21 per episode; a team that walks to the landmark together about -11.
     assert trained > random + 5.0, (trained, random)

@@ -70,7 +70,9 @@ def test_update_rule_matches_hand_computation(obs_sizes, action_sizes):
         for new, old, grad in zip(actor_new.parameters(), actor_old.parameters(), grads):
             th.testing.assert_close(new, old + l_a * grad)
     # Polyak step with tau=0.5 every gradient step.
-    for new_t, old_t, new in zip(policy.critic_target.parameters(), before.critic_target.parameters(), policy.critic.parameters()):
+    for new_t, old_t, new in zip(
+        policy.critic_target.parameters(), before.critic_target.parameters(), policy.critic.parameters()
+    ):
         th.testing.assert_close(new_t, 0.5 * new + 0.5 * old_t)
 
 

@@ -47,7 +47,8 @@ def test_train_on_a_pettingzoo_module_or_registry_id(name, tmp_path):
 
 
 def test_bad_arguments():
-    assert parse_key_values(["m=50", "order='lookahead'", "name=word"]) == {"m": 50, "order": "lookahead", "name": "word"}
+    parsed = parse_key_values(["m=50", "order='lookahead'", "name=word"])
+    assert parsed == {"m": 50, "order": "lookahead", "name": "word"}
     with pytest.raises(ValueError, match="key=value"):
         parse_key_values(["m"])
 
@@ -62,9 +63,8 @@ def test_an_unknown_env_is_one_message_with_the_forms_and_the_closest_names(tmp_
         ["sb3_adama.zoo", "train", "--algo", "maddpg"],
     ]
     for command in commands:
-        result = subprocess.run(
-            [sys.executable, "-m", *command, "--env", misspelt], capture_output=True, text=True, timeout=120, cwd=tmp_path
-        )
+        argv = [sys.executable, "-m", *command, "--env", misspelt]
+        result = subprocess.run(argv, capture_output=True, text=True, timeout=120, cwd=tmp_path)
         assert result.returncode != 0, command
         assert "Traceback" not in result.stderr, result.stderr
         for form in ("Gymnasium id", "PettingZoo registry id", "module with parallel_env"):

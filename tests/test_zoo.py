@@ -146,8 +146,9 @@ def test_optimize_tunes_the_configured_controller(tmp_path):
     run_cli(
         "train", "--algo", "maddpg", "--env", "sb3_adama/GoingTogether-v0", "--conf-file", str(CONFIGS["maddpg"]),
         "-n", "300", "-params", "learning_starts:100", "batch_size:32", "lr_controller:'fixed'", "-optimize",
-        "--n-trials", "2", "--n-evaluations", "1", "--eval-episodes", "2", "--storage", storage, "--study-name", "fixed",
-        "--sampler", "random", "--pruner", "none", "--no-optim-plots", "-f", "logs", "--seed", "0", cwd=tmp_path,
+        "--n-trials", "2", "--n-evaluations", "1", "--eval-episodes", "2", "--storage", storage,
+        "--study-name", "fixed", "--sampler", "random", "--pruner", "none", "--no-optim-plots", "-f", "logs",
+        "--seed", "0", cwd=tmp_path,
     )  # fmt: skip
     trials = optuna.load_study(study_name="fixed", storage=storage).trials
     assert len(trials) == 2 and all(t.state == optuna.trial.TrialState.COMPLETE for t in trials)

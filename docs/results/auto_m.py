@@ -42,7 +42,8 @@ def main() -> None:
             (float(scalars["adama/m"][1][-1]), float(np.mean(late["lr/critic"])), float(np.mean(late["lr/actor_norm"])))
         )
     print(
-        "| env | method | seeds | m chosen (mean; min–max) | the paper's m | mean l_c, last 80% | mean ‖l_a‖, last 80% |"
+        "| env | method | seeds | m chosen (mean; min–max) | the paper's m | mean l_c, last 80% "
+        "| mean ‖l_a‖, last 80% |"
     )
     print("|---|---|---:|---:|---:|---:|---:|")
     order = sorted(rows, key=lambda key: (env_sort_key(key[0]), key))

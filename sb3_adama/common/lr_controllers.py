@@ -451,7 +451,9 @@ class AdaMa(LRController):
                 self._actor_mean, self._actor_weight = _running_mean(
                     self._actor_mean, self._actor_weight, actors, self.scale_beta
                 )
-        self._critic_mean, self._critic_weight = _running_mean(self._critic_mean, self._critic_weight, c, self.scale_beta)
+        self._critic_mean, self._critic_weight = _running_mean(
+            self._critic_mean, self._critic_weight, c, self.scale_beta
+        )
         return share if share is None or math.isfinite(share) else None
 
     def _record_for_m(self, critic_contribution: float) -> None:

@@ -256,7 +256,8 @@ def _compute(
             params = [param for _, _, param, _ in entries]
             states = [optimizer.state.get(param, {}) for param in params]
             group = optimizer.param_groups[indices[0]]
-            directions = _flat_directions(direction_function, optimizer, group, params, [g for *_, g in entries], states)
+            grads = [g for *_, g in entries]
+            directions = _flat_directions(direction_function, optimizer, group, params, grads, states)
             for (i, k, _, _), direction in zip(entries, directions):
                 out[i][k] = direction
     return out

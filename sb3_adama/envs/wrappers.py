@@ -208,7 +208,8 @@ class JointActionWrapper(gym.Env):
             raise ValueError(f"Expected a joint action of shape {self.action_space.shape}, got {action.shape}.")
         # Copies (astype), so that an env that keeps its actions cannot see them change.
         actions = {
-            agent: action[start:stop].reshape(shape).astype(dtype) for agent, start, stop, shape, dtype in self._action_parts
+            agent: action[start:stop].reshape(shape).astype(dtype)
+            for agent, start, stop, shape, dtype in self._action_parts
         }
         observations, rewards, terminations, truncations, infos = self.parallel_env.step(actions)
         agent_rewards = {agent: float(rewards.get(agent, 0.0)) for agent in self.agents}

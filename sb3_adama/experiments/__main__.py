@@ -1,4 +1,4 @@
-"""``python -m sb3_adama.experiments {run,grid,table,methods} --help``: the paper's comparisons and Fixed-lr grid search."""
+"""``python -m sb3_adama.experiments {run,grid,table,methods} --help``: the paper's comparisons and its grid search."""
 
 from __future__ import annotations
 
@@ -8,13 +8,14 @@ import sys
 from typing import Any
 
 from sb3_adama.experiments.config import ALGORITHMS, default_config, is_mpe, resolve_env_id
-from sb3_adama.experiments.runner import DEFAULT_CHECKPOINT_FREQ
 from sb3_adama.experiments.methods import FIGURE_3, FIGURE_9, METHODS, parse_methods
+from sb3_adama.experiments.runner import DEFAULT_CHECKPOINT_FREQ
 
 DESCRIPTION = """\
 Rerun the comparisons of Jiang & Lu, "Adaptive Learning Rates for Multi-Agent Reinforcement Learning" (AAMAS 2023)
 from the rl-zoo configs in zoo_configs/: `run` trains methods x seeds, `grid` is the Fixed-lr grid search on Optuna,
-`table` prints the final returns of finished runs, `methods` lists the methods. Figures: python -m sb3_adama.plot --help."""
+`table` prints the final returns of finished runs, `methods` lists the methods.
+Figures: python -m sb3_adama.plot --help."""
 
 
 def _common(parser: argparse.ArgumentParser) -> None:

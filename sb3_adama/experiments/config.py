@@ -91,7 +91,7 @@ class EntrySettings:
 
 
 def evaluate_kwargs_string(text: str, key: str) -> dict[str, Any]:
-    """``"dict(net_arch=[64, 64], activation_fn=nn.ReLU)"`` -> a dict (``th``, ``nn``, ``np`` in scope, as in rl-zoo)."""
+    """``"dict(net_arch=[64, 64], activation_fn=nn.ReLU)"`` -> a dict (``th``, ``nn``, ``np`` in scope, as rl-zoo)."""
     try:
         namespace = {"__builtins__": {}, "dict": dict, "list": list, "th": th, "nn": th.nn, "np": np}
         value = eval(text, namespace)

@@ -32,7 +32,10 @@ _SAVE_FORMAT_VERSION = 1
 
 def _group_dots(xs: Sequence[Sequence[th.Tensor]], ys: Sequence[Sequence[th.Tensor]]) -> np.ndarray:
     """<x_k, y_k> for each pair of parameter lists, with one synchronisation for all of them."""
-    dots = [th.dot(th.cat([x.reshape(-1) for x in xs_k]), th.cat([y.reshape(-1) for y in ys_k])) for xs_k, ys_k in zip(xs, ys)]
+    dots = [
+        th.dot(th.cat([x.reshape(-1) for x in xs_k]), th.cat([y.reshape(-1) for y in ys_k]))
+        for xs_k, ys_k in zip(xs, ys)
+    ]
     return th.stack(dots).cpu().numpy().astype(np.float64)
 
 
@@ -404,7 +407,8 @@ class MADDPG(OffPolicyAlgorithm):
 
             # TD target y = r + gamma (1 - done) Q^-(o', pi^-(o')) and TD loss delta(phi) (Section 3.1).
             with th.no_grad():
-                next_q = self.policy.critic_target(data.next_observations, self.policy.target_action(data.next_observations))
+                next_actions = self.policy.target_action(data.next_observations)
+                next_q = self.policy.critic_target(data.next_observations, next_actions)
                 target_q = data.rewards + (1.0 - data.dones) * discounts * next_q
             critic_loss = F.mse_loss(self.critic(data.observations, data.actions), target_q)
             critic_grads = th.autograd.grad(critic_loss, critic_params)
@@ -476,7 +480,8 @@ class MADDPG(OffPolicyAlgorithm):
             actions_pi = self.policy(obs)
         actions = actions_pi.detach().requires_grad_(True)
         objective = self.critic(obs, actions).mean()
-        grads = th.autograd.grad(objective, [actions, *critic_params] if need_c else [actions], create_graph=hessian_term)
+        inputs = [actions, *critic_params] if need_c else [actions]
+        grads = th.autograd.grad(objective, inputs, create_graph=hessian_term)
         dj_da, dj_dphi = grads[0], [g.detach() for g in grads[1:]]
         flat = th.autograd.grad(actions_pi, [p for params in actor_params for p in params], -dj_da.detach())
         descent_grads, start = [], 0
@@ -488,7 +493,9 @@ class MADDPG(OffPolicyAlgorithm):
         # Plain SGD's direction is the gradient itself: no need to ask the optimizer (the paper's setting).
         use_optimizer = controller.direction == "optimizer" and not self._plain_sgd
         if need_c:
-            p_c = update_direction(self.policy.critic_optimizer, 0, list(critic_grads)) if use_optimizer else critic_grads
+            p_c = critic_grads
+            if use_optimizer:
+                p_c = update_direction(self.policy.critic_optimizer, 0, list(critic_grads))
             critic_contribution = abs(float(_group_dots([p_c], [dj_dphi])[0]))
         if not need_d:
             return objective.detach(), descent_grads, critic_contribution, None
@@ -516,4 +523,5 @@ class MADDPG(OffPolicyAlgorithm):
     def _per_agent_dots(self, u: list[th.Tensor], joint: th.Tensor) -> np.ndarray:
         """sum over the batch of <u_i, joint[:, slice of agent i]> (joint already carries the 1/B of the mean)."""
         slices = self.policy.agent_layout["action_slices"]
-        return th.stack([(u_i * joint[:, a:b]).sum() for u_i, (a, b) in zip(u, slices)]).cpu().numpy().astype(np.float64)
+        dots = th.stack([(u_i * joint[:, a:b]).sum() for u_i, (a, b) in zip(u, slices)])
+        return dots.cpu().numpy().astype(np.float64)

@@ -85,7 +85,8 @@ class Actor(nn.Module):
                     params = tuple(param.detach() for _, param in module.named_parameters())
                     param_tangents = tuple(tangent_of[id(param)] for _, param in module.named_parameters())
                     _, dy = th.func.jvp(
-                        lambda inp, *ps: th.func.functional_call(module, dict(zip(names, ps)), (inp,)),
+                        # Called at once, in this iteration: binding the loop's module and names is what is meant.
+                        lambda inp, *ps: th.func.functional_call(module, dict(zip(names, ps)), (inp,)),  # noqa: B023
                         (x, *params),
                         (dx, *param_tangents),
                     )
@@ -182,7 +183,8 @@ class BatchedActors:
         obs_sizes = [stop - start for start, stop in self.obs_slices]
         action_sizes = [stop - start for start, stop in self.action_slices]
         self._in_size, self._out_size = max(obs_sizes), max(action_sizes)
-        contiguous = all(start == self.obs_slices[0][0] + i * obs_sizes[0] for i, (start, _) in enumerate(self.obs_slices))
+        first = self.obs_slices[0][0]
+        contiguous = all(start == first + i * obs_sizes[0] for i, (start, _) in enumerate(self.obs_slices))
         self._equal_obs = contiguous and len(set(obs_sizes)) == 1
         self._equal_actions = len(set(action_sizes)) == 1
         if not self._equal_obs:
@@ -331,7 +333,9 @@ class MADDPGPolicy(BasePolicy):
         actor_arch, critic_arch = _split_net_arch(self.net_arch)
         self.actors = nn.ModuleList(
             Actor(stop - start, a_stop - a_start, actor_arch, self.activation_fn)
-            for (start, stop), (a_start, a_stop) in zip(self.agent_layout["obs_slices"], self.agent_layout["action_slices"])
+            for (start, stop), (a_start, a_stop) in zip(
+                self.agent_layout["obs_slices"], self.agent_layout["action_slices"]
+            )
         )
         self.critic = self.make_critic(critic_arch)
         self.actors_target = copy.deepcopy(self.actors)
@@ -349,7 +353,8 @@ class MADDPGPolicy(BasePolicy):
 
     def make_critic(self, net_arch: list[int]) -> nn.Module:
         """Build the critic; algorithms with another critic (DOP's decomposed one) override this."""
-        return JointCritic(self.agent_layout["critic_obs_slice"], self.action_space.shape[0], net_arch, self.activation_fn)
+        layout, n_actions = self.agent_layout, self.action_space.shape[0]
+        return JointCritic(layout["critic_obs_slice"], n_actions, net_arch, self.activation_fn)
 
     @property
     def critic_is_piecewise_linear(self) -> bool:
@@ -398,7 +403,10 @@ class MADDPGPolicy(BasePolicy):
 
     def forward_with_inputs(self, obs: th.Tensor) -> tuple[th.Tensor, list[tuple[th.Tensor, list[th.Tensor]]]]:
         """The joint action, and for each actor its action and layer inputs (for ``Actor.jvp``)."""
-        caches = [actor.forward_with_inputs(obs[:, start:stop]) for actor, (start, stop) in zip(self.actors, self.agent_layout["obs_slices"])]
+        caches = [
+            actor.forward_with_inputs(obs[:, start:stop])
+            for actor, (start, stop) in zip(self.actors, self.agent_layout["obs_slices"])
+        ]
         return th.cat([action for action, _ in caches], dim=1), caches
 
     def target_action(self, obs: th.Tensor) -> th.Tensor:

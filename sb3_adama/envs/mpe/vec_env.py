@@ -127,7 +127,9 @@ class MPEVecEnv(VecEnv):
 
     def get_images(self) -> Sequence[np.ndarray | None]:
         if self.render_mode != "rgb_array":
-            warnings.warn(f"The render mode is {self.render_mode}, but get_images() needs render_mode='rgb_array'.")
+            warnings.warn(
+                f"The render mode is {self.render_mode}, but get_images() needs render_mode='rgb_array'.", stacklevel=2
+            )
             return [None for _ in range(self.num_envs)]
         return [self.world.render(i) for i in range(self.num_envs)]
 
