@@ -190,3 +190,16 @@ def test_omp_num_threads_caps_the_cores_runs_use(monkeypatch):
     assert available_cores() == 1
     monkeypatch.setenv("OMP_NUM_THREADS", str(all_cores + 8))  # never more than there are
     assert available_cores() == all_cores
+
+
+def test_controller_arguments_replace_the_entrys_and_the_methods(tmp_path):
+    # The budget sweep's knob: `run --controller l=0.003` sets l even for methods that fix their own (AdaMa on Adam).
+    specs = plan(tmp_path, methods=("adama_adam", "adama_adam_rank"), controller_overrides={"l": 0.003})
+    for spec in specs:
+        controller = build(spec).lr_controller
+        assert controller.l == 0.003 and controller.critic_lr == 0.0015
+    rates = {"critic_lr": 0.002, "actor_lr_norm": 0.004}
+    (fixed,) = plan(tmp_path, methods=("adam_fixed",), controller_overrides=rates)
+    controller = build(fixed).lr_controller
+    assert controller.critic_lr == 0.002 and np.isclose(np.linalg.norm(controller.actor_lrs), 0.004)
+    assert fixed.settings()["model_kwargs"]["lr_controller_kwargs"]["critic_lr"] == 0.002  # part of the run's identity

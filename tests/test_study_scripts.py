@@ -55,3 +55,23 @@ def test_envs_sort_in_the_papers_order_then_by_id():
         "mpe2.simple_spread_v3",
         "sb3_adama/Ant-4x2-v0",
     ]
+
+
+def test_the_budget_sweeps_worst_case_loss(tmp_path):
+    robustness = load("robustness")
+
+    header = "algo,env,method,seed,timesteps,episodes,n_updates,final_mean_return,final_std_return,best_mean_return,"
+    for budget, returns in (("0.01", [-12.0, -14.0]), ("0.1", [-20.0])):
+        (tmp_path / f"l_{budget}").mkdir()
+        rows = [f"maddpg,sb3_adama/GoingTogether-v0,adam_fixed,{k},1,1,1,{r},0,0,1" for k, r in enumerate(returns)]
+        (tmp_path / f"l_{budget}" / "summary.csv").write_text(header + "wall_time_s\n" + "\n".join(rows) + "\n")
+    sweep = robustness.load_sweep(tmp_path)
+    per_l = sweep[("sb3_adama/GoingTogether-v0", "adam_fixed")]
+    assert per_l == {0.01: [-12.0, -14.0], 0.1: [-20.0]}
+    assert robustness.mean_se(per_l[0.01]) == (-13.0, 1.0)
+    floors = robustness.random_floor()
+    assert floors["GT"] == -21.61 and floors["mpe2.simple_spread_v4"] == floors["mpe2.simple_spread_v3"]
+    best, worst, loss, relative = robustness.worst_case({0.01: -13.0, 0.1: -20.0}, floors["GT"])
+    assert (best, worst, loss) == (-13.0, -20.0, 7.0) and abs(relative - 7.0 / 8.61) < 1e-12
+    # No floor, or a best at or below it: no relative loss.
+    assert robustness.worst_case({0.01: -30.0}, -21.61)[3] is None and robustness.worst_case({1: 0.0}, None)[3] is None

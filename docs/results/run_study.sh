@@ -7,6 +7,7 @@
 #   bash docs/results/run_study.sh adam_grid   # grid-tuned Adam: 4 x 4 pairs of fixed l_c and ||l_a|| with Adam
 #   bash docs/results/run_study.sh adam_tuned  # grid-tuned Adam, 5 seeds at each task's best pair
 #   bash docs/results/run_study.sh balance     # the balances without m, SGD and Adam, 2 seeds, 5 tasks
+#   bash docs/results/run_study.sh lsweep      # fixed Adam and AdaMa on Adam over l in 0.001..0.1, 3 seeds, 5 tasks
 #   bash docs/results/run_study.sh mpe         # the paper's methods and Adam, 5 seeds, 4 scenarios
 #   bash docs/results/run_study.sh tanh        # Adaptive l_a direction, order 1 vs 2, with a smooth (tanh) critic
 #   bash docs/results/run_study.sh m           # predator-prey, m = 40, 50, 60, auto
@@ -29,6 +30,8 @@ ADAM_CONF=docs/results/study_adam.yml
 OUT=${STUDY_OUT:-runs/study}
 GRID_LRS=0.001,0.004,0.007,0.01
 ADAM_GRID_LRS=0.001,0.003,0.01,0.03
+# The budgets of the l sweep, the common 0.01 first so that a partial sweep already says something.
+LSWEEP="0.01 0.03 0.003 0.1 0.001"
 declare -A STEPS=([gt]=100000 [cn]=60000 [pp]=200000 [cl]=100000 [mpe2.simple_spread_v3]=200000 [mpe2.simple_spread_v4]=200000)
 if [ "${FULL:-0}" = 1 ]; then
     budget() { echo ""; }
@@ -73,6 +76,21 @@ adam_tuned)
         $PY -m sb3_adama.experiments run --env "$env" --conf-file "$ADAM_CONF" --methods adam_fixed --seeds 5 \
             $(budget "$env") "${NENVS[@]}" --hyperparams "$EXPLORE" --output "$OUT/adam_tuned" --no-save-model \
             --no-progress-bar --workers "${WORKERS:-2}"
+    done
+    ;;
+lsweep)
+    # Robustness to the budget l (issue 15): fixed Adam (l_c = ||l_a|| = l / 2), AdaMa on Adam with eq. (2) and
+    # m = "auto", and AdaMa on Adam with the balance chosen by the `balance` stage (NEW_BALANCE=rank, say), 3 seeds.
+    for L in $LSWEEP; do
+        half=$($PY -c "print($L / 2)")
+        adama=adama_adam${NEW_BALANCE:+,adama_adam_$NEW_BALANCE}
+        for env in gt cn pp cl "$SPREAD"; do
+            common=(--env "$env" --conf-file "$CONF" --seeds 3 $(budget "$env") "${NENVS[@]}" --hyperparams "$EXPLORE"
+                    --output "$OUT/lsweep/l_$L" --no-save-model --no-progress-bar --workers "${WORKERS:-2}")
+            $PY -m sb3_adama.experiments run "${common[@]}" --methods adam_fixed --controller "critic_lr=$half" \
+                "actor_lr_norm=$half"
+            $PY -m sb3_adama.experiments run "${common[@]}" --methods "$adama" --controller "l=$L"
+        done
     done
     ;;
 balance)

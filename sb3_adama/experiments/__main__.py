@@ -62,7 +62,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Train every method with every seed in every env, in parallel worker processes. Each run writes "
         "OUTPUT/ALGO/ENV/METHOD/seed_K/ (config.json, tb/, evaluations.csv, model.zip, done.json); OUTPUT/results.csv "
         "holds every evaluation of every finished run and OUTPUT/summary.csv one line per run. Rerunning the command "
-        "skips finished runs and trains interrupted ones again from scratch.",
+        "skips finished runs and continues interrupted ones from their last checkpoint.",
     )
     run.add_argument(
         "--env",
@@ -88,6 +88,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="log the learning rates every this many gradient steps (default: %(default)s)",
     )
     run.add_argument("--no-save-model", action="store_true", help="do not save each run's final model")
+    run.add_argument(
+        "--controller",
+        nargs="*",
+        metavar="KEY=VALUE",
+        help="arguments of every method's learning-rate controller, replacing the entry's and the method's "
+        "(l=0.003 for AdaMa's budget, critic_lr=0.001 actor_lr_norm=0.001 for fixed rates)",
+    )
     run.add_argument(
         "--dry-run", action="store_true", help="list the runs and whether they are finished, train nothing"
     )
@@ -216,6 +223,7 @@ def _run(args: argparse.Namespace) -> int:
         save_model=not args.no_save_model,
         log_freq=args.log_freq,
         checkpoint_freq=args.checkpoint_freq,
+        controller_overrides=_hyperparams(args.controller),
         device=args.device,
     )
     if args.dry_run:

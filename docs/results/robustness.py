@@ -1,0 +1,135 @@
+"""
+Robustness to the one rate left, the budget l (issue 15): final return against l for each method in each task, and
+each method's worst-case loss over the sweep relative to its best.
+
+    python docs/results/robustness.py runs/study/lsweep --figures docs/results/figures/lsweep
+
+The input holds one `experiments run` output folder per budget, named ``l_<value>`` (``run_study.sh lsweep``).
+Prints two Markdown tables: the final return (mean over seeds ± standard error) of every method at every l, and per
+method its best and worst mean over the sweep, the loss ``best - worst``, and that loss as a fraction of the best's
+distance to the random-action floor (``docs/results/tables/random.md``): 0 is a method whose budget does not matter,
+1 one that falls to random at its worst l. With ``--figures``, one figure per task: return against l (log axis).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+import pathlib
+import re
+from collections import defaultdict
+
+from sb3_adama.envs.registry import env_label, env_sort_key
+
+RANDOM_TABLE = pathlib.Path(__file__).parent / "tables" / "random.md"
+
+
+def load_sweep(root: pathlib.Path) -> dict[tuple[str, str], dict[float, list[float]]]:
+    """(env, method) -> l -> the final returns of its seeds, from ``root/l_<value>/summary.csv``."""
+    out: dict[tuple[str, str], dict[float, list[float]]] = defaultdict(lambda: defaultdict(list))
+    for folder in sorted(root.glob("l_*")):
+        summary = folder / "summary.csv"
+        if not summary.is_file():
+            continue
+        budget = float(folder.name[2:])
+        with summary.open(newline="") as file:
+            for row in csv.DictReader(file):
+                out[(row["env"], row["method"])][budget].append(float(row["final_mean_return"]))
+    return out
+
+
+def mean_se(values: list[float]) -> tuple[float, float]:
+    mean = sum(values) / len(values)
+    if len(values) < 2:
+        return mean, 0.0
+    variance = sum((v - mean) ** 2 for v in values) / (len(values) - 1)
+    return mean, math.sqrt(variance / len(values))
+
+
+def random_floor(path: pathlib.Path = RANDOM_TABLE) -> dict[str, float]:
+    """Env label -> random actions' mean return, from the committed table."""
+    floors = {}
+    for line in path.read_text().splitlines()[2:]:
+        cells = [cell.strip() for cell in line.strip("|").split("|")]
+        if len(cells) >= 3 and (match := re.match(r"(-?[\d.]+)", cells[2])):
+            floors[cells[0]] = float(match.group(1))
+    return floors
+
+
+def worst_case(means: dict[float, float], floor: float | None) -> tuple[float, float, float, float | None]:
+    """(best mean, worst mean, loss, loss relative to the best's distance to the floor) over a sweep."""
+    best, worst = max(means.values()), min(means.values())
+    loss = best - worst
+    relative = loss / (best - floor) if floor is not None and best > floor else None
+    return best, worst, loss, relative
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("input", type=pathlib.Path, help="the folder holding l_<value>/ run folders")
+    parser.add_argument("--figures", type=pathlib.Path, help="write one PNG per task here")
+    args = parser.parse_args()
+    sweep = load_sweep(args.input)
+    if not sweep:
+        raise SystemExit(f"No finished run under {args.input}/l_*/summary.csv.")
+    budgets = sorted({budget for per_l in sweep.values() for budget in per_l})
+    envs = sorted({env for env, _ in sweep}, key=env_sort_key)
+    floors = random_floor()
+    print("| env | method | " + " | ".join(f"l = {b:g}" for b in budgets) + " |")
+    print("|---|---|" + "---:|" * len(budgets))
+    for env in envs:
+        for (e, method), per_l in sorted(sweep.items()):
+            if e != env:
+                continue
+            cells = []
+            for budget in budgets:
+                if budget in per_l:
+                    mean, se = mean_se(per_l[budget])
+                    cells.append(f"{mean:.2f} ± {se:.2f} ({len(per_l[budget])})")
+                else:
+                    cells.append("–")
+            print(f"| {env_label(env)} | {method} | " + " | ".join(cells) + " |")
+    print()
+    print("| env | method | budgets | best (l) | worst (l) | loss | loss / (best - random) |")
+    print("|---|---|---:|---:|---:|---:|---:|")
+    for env in envs:
+        for (e, method), per_l in sorted(sweep.items()):
+            if e != env:
+                continue
+            means = {budget: mean_se(values)[0] for budget, values in per_l.items()}
+            best, worst, loss, relative = worst_case(means, floors.get(env_label(env)))
+            at = {value: budget for budget, value in means.items()}
+            rel = "–" if relative is None else f"{relative:.2f}"
+            print(
+                f"| {env_label(env)} | {method} | {len(means)} | {best:.2f} ({at[best]:g}) | {worst:.2f} "
+                f"({at[worst]:g}) | {loss:.2f} | {rel} |"
+            )
+    if args.figures is not None:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        args.figures.mkdir(parents=True, exist_ok=True)
+        for env in envs:
+            figure, axes = plt.subplots(figsize=(5, 3.5))
+            for (e, method), per_l in sorted(sweep.items()):
+                if e != env:
+                    continue
+                xs = sorted(per_l)
+                stats = [mean_se(per_l[x]) for x in xs]
+                means, errors = [m for m, _ in stats], [s for _, s in stats]
+                axes.errorbar(xs, means, yerr=errors, marker="o", capsize=3, label=method)
+            axes.set_xscale("log")
+            axes.set_xlabel("budget l")
+            axes.set_ylabel("final return (mean ± s.e.)")
+            axes.set_title(env_label(env))
+            axes.legend(fontsize=7)
+            figure.tight_layout()
+            figure.savefig(args.figures / f"lsweep_{env.replace('/', '-')}.png", dpi=120)
+            plt.close(figure)
+
+
+if __name__ == "__main__":
+    main()
