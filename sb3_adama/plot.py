@@ -30,17 +30,15 @@ from typing import Any
 
 import numpy as np
 
+from sb3_adama.common.utils import optional_import
+
 KINDS = ("curves", "actor-rates", "rates", "critic-contribution")
 DIRECTION_CONTROLLERS = ("adama", "adaptive_direction")
 MAGNITUDE_CONTROLLERS = ("adama", "adaptive_magnitude")
 
 
 def _matplotlib() -> Any:
-    try:
-        from matplotlib.figure import Figure
-    except ImportError as error:
-        raise ImportError(f'The figures need matplotlib ({error}): pip install -e ".[plots]".') from error
-    return Figure
+    return optional_import("matplotlib.figure", "plots", "the figures").Figure
 
 
 def _labels() -> tuple[Any, Any]:

@@ -1,7 +1,6 @@
 """Train one MADDPG model from the command line: ``python -m sb3_adama.train --help``."""
 
 import argparse
-import ast
 import json
 import pathlib
 import sys
@@ -10,25 +9,12 @@ from typing import Any
 import numpy as np
 import torch as th
 
+from sb3_adama.common.utils import parse_key_values  # noqa: F401  (also imported from here)
 from sb3_adama.envs.registry import make_env
 
 # Evaluation episodes are reset from this seed on, whatever the training seed (as the experiment runner's).
 EVAL_SEED = 10_000
 OPTIMIZERS = {"adam": th.optim.Adam, "sgd": th.optim.SGD, "rmsprop": th.optim.RMSprop, "adagrad": th.optim.Adagrad}
-
-
-def parse_key_values(pairs: list[str] | None) -> dict[str, Any]:
-    """``["m=50", "order='lookahead'"]`` -> ``{"m": 50, "order": "lookahead"}`` (values read as Python literals)."""
-    out: dict[str, Any] = {}
-    for pair in pairs or []:
-        key, sep, value = pair.partition("=")
-        if not sep or not key:
-            raise ValueError(f"Expected key=value, got {pair!r}.")
-        try:
-            out[key] = ast.literal_eval(value)
-        except (ValueError, SyntaxError):
-            out[key] = value  # a bare word is a string
-    return out
 
 
 def episode_returns(env_id: str, env_kwargs: dict[str, Any], episodes: int, seed: int, act: Any) -> np.ndarray:

@@ -31,7 +31,8 @@ import importlib
 import sys
 from typing import Any
 
-from sb3_adama.common.lr_controllers import LR_CONTROLLER_ALIASES
+from sb3_adama.common.lr_controllers import LR_CONTROLLER_ALIASES, settings_by_alias
+from sb3_adama.common.utils import optional_import
 
 # script -> (module, function) of rl-zoo's command-line scripts (rl_zoo3.cli's table, imported one at a time:
 # the plotting scripts need seaborn and pandas, enjoy needs requests).
@@ -58,10 +59,7 @@ RATE_GRID = (0.001, 0.01, 0.001)
 
 
 def _require_zoo() -> None:
-    try:
-        import rl_zoo3  # noqa: F401
-    except ImportError as error:
-        raise ImportError(f'The rl-zoo launcher needs rl-baselines3-zoo ({error}): pip install -e ".[zoo]".') from error
+    optional_import("rl_zoo3", "zoo", "the rl-zoo launcher")
 
 
 def algorithms() -> dict[str, type]:
@@ -103,9 +101,8 @@ def _configured_controller(trial: Any) -> tuple[str, dict[str, Any]]:
     if alias not in LR_CONTROLLER_ALIASES:
         raise ValueError(f"-optimize tunes the controllers {LR_CONTROLLER_ALIASES}, the entry configures {alias!r}.")
     kwargs = ast.literal_eval(attrs.get("lr_controller_kwargs", "None")) or {}
-    if set(kwargs) & set(LR_CONTROLLER_ALIASES):
-        kwargs = kwargs.get(alias) or {}
-    return alias, dict(kwargs)
+    by_alias = settings_by_alias(kwargs)
+    return alias, (by_alias.get(alias, {}) if by_alias is not None else dict(kwargs))
 
 
 def sample_lr_controller_params(trial: Any, n_actions: int, n_envs: int, additional_args: dict) -> dict[str, Any]:

@@ -14,7 +14,9 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-__all__ = ["LR_CONTROLLER_ALIASES", "AdaMa", "FixedLR", "LRController", "make_lr_controller"]
+from sb3_adama.common.utils import is_integer
+
+__all__ = ["LR_CONTROLLER_ALIASES", "AdaMa", "FixedLR", "LRController", "make_lr_controller", "settings_by_alias"]
 
 ORDERS = (1, 2, "lookahead")
 DIRECTIONS = ("optimizer", "gradient")
@@ -99,7 +101,7 @@ class LRController:
 
         :param n_agents: number of actors, in the order of ``actor_lrs``
         """
-        if not isinstance(n_agents, (int, np.integer)) or isinstance(n_agents, bool) or n_agents < 1:
+        if not is_integer(n_agents) or n_agents < 1:
             raise ValueError(f"n_agents must be an integer >= 1, got {n_agents!r}.")
         n_agents = int(n_agents)
         if self.n_agents is None:
@@ -283,7 +285,7 @@ class AdaMa(LRController):
             )
         if not _is_real_number(scale_beta) or not 0 < scale_beta < 1:
             raise ValueError(f"scale_beta must be in (0, 1), got {scale_beta!r}.")
-        if not isinstance(rank_window, (int, np.integer)) or isinstance(rank_window, bool) or rank_window < 2:
+        if not is_integer(rank_window) or rank_window < 2:
             raise ValueError(f"rank_window must be an integer >= 2, got {rank_window!r}.")
         self.balance = balance
         self.scale_beta = float(scale_beta)
@@ -309,7 +311,7 @@ class AdaMa(LRController):
             raise ValueError(f"order must be one of {ORDERS}, got {order!r}.")
         if direction not in DIRECTIONS:
             raise ValueError(f"direction must be one of {DIRECTIONS}, got {direction!r}.")
-        if not isinstance(auto_m_updates, (int, np.integer)) or isinstance(auto_m_updates, bool) or auto_m_updates < 1:
+        if not is_integer(auto_m_updates) or auto_m_updates < 1:
             raise ValueError(f"auto_m_updates must be an integer >= 1, got {auto_m_updates!r}.")
         if not adapt_direction and not adapt_magnitude:
             raise ValueError(
@@ -483,6 +485,25 @@ class AdaMa(LRController):
 LR_CONTROLLER_ALIASES = ("adama", "fixed", "adaptive_direction", "adaptive_magnitude")
 
 
+def settings_by_alias(lr_controller_kwargs: dict[str, Any] | None) -> dict[str, dict[str, Any]] | None:
+    """
+    ``lr_controller_kwargs`` keyed by controller alias (``{"adama": {"m": 10}, "fixed": {...}}``, the configs' form)
+    as a dict of each alias's settings, or None when they are one controller's plain arguments.
+
+    :raises ValueError: aliases and plain arguments mixed
+    """
+    kwargs = dict(lr_controller_kwargs or {})
+    by_alias = set(kwargs) & set(LR_CONTROLLER_ALIASES)
+    if not by_alias:
+        return None
+    if by_alias != set(kwargs):
+        raise ValueError(
+            f"lr_controller_kwargs mixes controllers' settings keyed by alias ({sorted(by_alias)}) with plain "
+            f"arguments ({sorted(set(kwargs) - by_alias)}): put every argument under its controller's alias."
+        )
+    return {alias: dict(settings or {}) for alias, settings in kwargs.items()}
+
+
 def make_lr_controller(
     lr_controller: str | LRController,
     lr_controller_kwargs: dict[str, Any] | None,
@@ -520,19 +541,14 @@ def make_lr_controller(
     name = lr_controller.lower()
     if name not in LR_CONTROLLER_ALIASES:
         raise ValueError(f"Unknown lr_controller {lr_controller!r}: choose one of {LR_CONTROLLER_ALIASES}.")
-    by_alias = set(kwargs) & set(LR_CONTROLLER_ALIASES)
-    if by_alias:
-        if by_alias != set(kwargs):
-            raise ValueError(
-                f"lr_controller_kwargs mixes controllers' settings keyed by alias ({sorted(by_alias)}) with plain "
-                f"arguments ({sorted(set(kwargs) - by_alias)}): put every argument under its controller's alias."
-            )
-        if name not in kwargs:
+    by_alias = settings_by_alias(kwargs)
+    if by_alias is not None:
+        if name not in by_alias:
             raise ValueError(
                 f"lr_controller_kwargs holds settings for {sorted(kwargs)} but none for the chosen lr_controller "
                 f"{name!r}: add an entry {name!r} (an empty mapping for the defaults)."
             )
-        kwargs = dict(kwargs[name] or {})
+        kwargs = by_alias[name]
 
     if name == "fixed":
         half = kwargs.pop("l", default_l) / 2

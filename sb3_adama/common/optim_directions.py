@@ -16,6 +16,8 @@ from typing import Any
 
 import torch as th
 
+from sb3_adama.common.utils import is_plain_sgd
+
 __all__ = ["SUPPORTED_OPTIMIZERS", "update_direction", "update_directions"]
 
 Tensors = list[th.Tensor]
@@ -193,13 +195,6 @@ def _merged_state(states: list[dict[str, Any]], params: Tensors) -> dict[str, An
     return merged
 
 
-def _is_plain_sgd(optimizer: th.optim.Optimizer, group: dict[str, Any]) -> bool:
-    return (
-        type(optimizer) is th.optim.SGD
-        and _scalar(group["momentum"]) == 0
-        and _scalar(group["weight_decay"]) == 0
-        and not group["maximize"]
-    )
 
 
 def _flat_directions(direction_function, optimizer, group, params: Tensors, grads: Tensors, states) -> Tensors:
@@ -208,7 +203,7 @@ def _flat_directions(direction_function, optimizer, group, params: Tensors, grad
     per tensor, which is what costs on small networks. Falls back to the list of tensors when their states
     differ in kind or step count, or their dtypes or devices differ.
     """
-    if _is_plain_sgd(optimizer, group):
+    if is_plain_sgd(optimizer, group):
         # The paper's case: the direction is the gradient itself (copied, so callers may modify it).
         return [grad.clone() for grad in grads]
     merged = _merged_state(states, params) if len(params) > 1 else None

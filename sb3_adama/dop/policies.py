@@ -8,6 +8,7 @@ from stable_baselines3.common.torch_layers import create_mlp
 from stable_baselines3.common.type_aliases import Schedule
 from torch import nn
 
+from sb3_adama.common.utils import is_integer
 from sb3_adama.envs.layout import AgentLayout
 from sb3_adama.maddpg.policies import MADDPGPolicy
 
@@ -119,7 +120,7 @@ class DOPPolicy(MADDPGPolicy):
     ) -> None:
         if mixer_net_arch is not None and (
             not isinstance(mixer_net_arch, (list, tuple))
-            or not all(isinstance(size, int) and not isinstance(size, bool) and size > 0 for size in mixer_net_arch)
+            or not all(is_integer(size) and size > 0 for size in mixer_net_arch)
         ):
             raise ValueError(
                 f"mixer_net_arch must be a list of positive layer sizes (like [64]), got {mixer_net_arch!r}."

@@ -25,9 +25,9 @@ import math
 from typing import Any
 
 import gymnasium as gym
-import numpy as np
 import torch as th
 
+from sb3_adama.common.utils import is_integer, optional_import
 from sb3_adama.envs.wrappers import JointActionWrapper
 
 INSTALL_HINT = 'pip install -e ".[mujoco]"'
@@ -63,14 +63,7 @@ GENERIC_ID = "sb3_adama/MaMuJoCo-v0"
 
 
 def _import_mamujoco() -> Any:
-    try:
-        from gymnasium_robotics import mamujoco_v1
-    except ImportError as error:
-        raise ImportError(
-            f"The MaMuJoCo envs need the `mujoco` and `gymnasium-robotics` packages ({error}). Install them with "
-            f"{INSTALL_HINT} from the repository's root."
-        ) from error
-    return mamujoco_v1
+    return optional_import("gymnasium_robotics", "mujoco", "the MaMuJoCo envs (with mujoco)").mamujoco_v1
 
 
 def make_mamujoco_env(
@@ -100,7 +93,7 @@ def make_mamujoco_env(
     """
     if not isinstance(scenario, str) or scenario not in SCENARIOS:
         raise ValueError(f"Unknown MaMuJoCo scenario {scenario!r}: use one of {list(SCENARIOS)}.")
-    integer = isinstance(max_episode_steps, (int, np.integer)) and not isinstance(max_episode_steps, bool)
+    integer = is_integer(max_episode_steps)
     if not integer or max_episode_steps < 1:
         raise ValueError(f"max_episode_steps must be an integer >= 1, got {max_episode_steps!r}.")
     custom_env = kwargs.get("gym_env") is not None

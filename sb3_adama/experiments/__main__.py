@@ -7,6 +7,7 @@ import pathlib
 import sys
 from typing import Any
 
+from sb3_adama.common.utils import parse_key_values
 from sb3_adama.experiments.config import ALGORITHMS, default_config, is_mpe, resolve_env_id
 from sb3_adama.experiments.methods import FIGURE_3, FIGURE_9, METHODS, parse_methods
 from sb3_adama.experiments.runner import DEFAULT_CHECKPOINT_FREQ
@@ -191,8 +192,6 @@ def _envs(values: list[str]) -> list[str]:
 
 
 def _hyperparams(pairs: list[str] | None) -> dict[str, Any]:
-    from sb3_adama.train import parse_key_values
-
     return parse_key_values(pairs)
 
 

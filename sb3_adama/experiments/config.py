@@ -20,7 +20,8 @@ from typing import Any
 import numpy as np
 import torch as th
 
-from sb3_adama.common.lr_controllers import LR_CONTROLLER_ALIASES
+from sb3_adama.common.lr_controllers import settings_by_alias
+from sb3_adama.common.utils import optional_import
 
 # Env names live in sb3_adama.envs.registry; imported here for the experiments' users of this module.
 from sb3_adama.envs.registry import env_label, env_sort_key, env_tag, is_mpe, resolve_env_id  # noqa: F401
@@ -33,11 +34,7 @@ _UNSUPPORTED_KEYS = ("normalize", "env_wrapper", "vec_env_wrapper", "frame_stack
 
 
 def _require_yaml() -> Any:
-    try:
-        import yaml
-    except ImportError as error:
-        raise ImportError(f'Reading zoo configs needs PyYAML ({error}): pip install -e ".[zoo]".') from error
-    return yaml
+    return optional_import("yaml", "zoo", "reading zoo configs")
 
 
 def algorithm_class(algo: str) -> type:
@@ -137,13 +134,14 @@ def controller_settings(model_kwargs: dict[str, Any], alias: str) -> dict[str, A
     (as in the repository's configs), or all of them when they are plain and belong to the entry's ``lr_controller``.
     """
     kwargs = dict(model_kwargs.get("lr_controller_kwargs") or {})
-    if set(kwargs) & set(LR_CONTROLLER_ALIASES):
-        if alias not in kwargs:
+    by_alias = settings_by_alias(kwargs)
+    if by_alias is not None:
+        if alias not in by_alias:
             raise ValueError(
                 f"The config entry's lr_controller_kwargs have no settings for {alias!r} (only for {sorted(kwargs)}): "
                 f"add an entry {alias!r} to them."
             )
-        return dict(kwargs[alias] or {})
+        return by_alias[alias]
     if model_kwargs.get("lr_controller", "adama") == alias:
         return kwargs
     raise ValueError(

@@ -28,6 +28,7 @@ import warnings
 from collections.abc import Sequence
 from typing import Any
 
+from sb3_adama.common.utils import optional_import
 from sb3_adama.experiments.config import env_tag
 from sb3_adama.experiments.processes import exit_with_parent, sigterm_as_interrupt
 from sb3_adama.experiments.runner import RunSpec, available_cores, jsonable, run_one
@@ -111,11 +112,7 @@ class GridSearch:
 
 
 def _optuna() -> Any:
-    try:
-        import optuna
-    except ImportError as error:
-        raise ImportError(f'The grid search needs Optuna ({error}): pip install -e ".[zoo]".') from error
-    return optuna
+    return optional_import("optuna", "zoo", "the grid search")
 
 
 def database_url(url: str) -> str:

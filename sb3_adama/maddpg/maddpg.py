@@ -21,6 +21,7 @@ from torch.nn import functional as F
 
 from sb3_adama.common.lr_controllers import LRController, make_lr_controller
 from sb3_adama.common.optim_directions import update_direction, update_directions
+from sb3_adama.common.utils import is_plain_sgd
 from sb3_adama.envs.layout import single_agent_layout
 from sb3_adama.maddpg.policies import MADDPGPolicy, MlpPolicy
 
@@ -192,9 +193,7 @@ class MADDPG(OffPolicyAlgorithm):
         self.lr_controller.setup(self.policy.n_agents)
         self._hessian_is_zero = self.policy.critic_is_piecewise_linear
         self._plain_sgd = all(
-            type(optimizer) is th.optim.SGD
-            and all(g["momentum"] == 0 and g["weight_decay"] == 0 and not g["maximize"] for g in optimizer.param_groups)
-            for optimizer in (self.policy.critic_optimizer, self.policy.actors_optimizer)
+            is_plain_sgd(optimizer) for optimizer in (self.policy.critic_optimizer, self.policy.actors_optimizer)
         )
         if getattr(self.lr_controller, "order", None) == 2 and self._hessian_is_zero:
             warnings.warn(

@@ -20,6 +20,8 @@ from collections.abc import Sequence
 import numpy as np
 from gymnasium import spaces
 
+from sb3_adama.common.utils import is_integer
+
 # (R, G, B) in [0, 255]; agents cycle through the palette so that agent i and its landmark share a colour.
 PALETTE = np.array(
     [
@@ -44,7 +46,7 @@ def _check_positive(name: str, value: float) -> None:
 
 
 def _check_count(name: str, value: int, minimum: int) -> None:
-    if not isinstance(value, (int, np.integer)) or isinstance(value, bool) or value < minimum:
+    if not is_integer(value) or value < minimum:
         raise ValueError(f"{name} must be an integer of at least {minimum}, got {value!r}.")
 
 

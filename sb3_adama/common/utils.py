@@ -1,0 +1,64 @@
+"""Small rules the package applies in several places, written once."""
+
+from __future__ import annotations
+
+import ast
+import importlib
+from types import ModuleType
+from typing import Any
+
+import numpy as np
+import torch as th
+
+
+def is_integer(value: Any) -> bool:
+    """An int (Python's or numpy's) that is not a bool (``True`` is an int to Python, never a count to a user)."""
+    return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
+
+
+def optional_import(module: str, extra: str, needed_for: str) -> ModuleType:
+    """
+    Import an optional dependency, or fail with the command that installs it.
+
+    :param module: the module to import (``"matplotlib.figure"``)
+    :param extra: the package's extra that provides it (``"plots"``)
+    :param needed_for: what needs it (``"the figures"``)
+    """
+    try:
+        return importlib.import_module(module)
+    except ImportError as error:
+        raise ImportError(
+            f'{module.split(".")[0]} is needed for {needed_for} ({error}): pip install -e ".[{extra}]" from the '
+            "repository's root."
+        ) from error
+
+
+def _scalar(value: Any) -> float:
+    return float(value.item() if isinstance(value, th.Tensor) else value)
+
+
+def is_plain_sgd(optimizer: th.optim.Optimizer, group: dict[str, Any] | None = None) -> bool:
+    """
+    Whether ``optimizer`` (or one of its param groups) is SGD without momentum, weight decay or maximisation: the
+    optimizer whose step is ``-lr * gradient``, the paper's, for which the contributions need no optimizer state.
+    """
+    if type(optimizer) is not th.optim.SGD:
+        return False
+    groups = optimizer.param_groups if group is None else [group]
+    return all(
+        _scalar(g["momentum"]) == 0 and _scalar(g["weight_decay"]) == 0 and not g["maximize"] for g in groups
+    )
+
+
+def parse_key_values(pairs: list[str] | None) -> dict[str, Any]:
+    """``["m=50", "order='lookahead'"]`` -> ``{"m": 50, "order": "lookahead"}`` (values read as Python literals)."""
+    out: dict[str, Any] = {}
+    for pair in pairs or []:
+        key, sep, value = pair.partition("=")
+        if not sep or not key:
+            raise ValueError(f"Expected key=value, got {pair!r}.")
+        try:
+            out[key] = ast.literal_eval(value)
+        except (ValueError, SyntaxError):
+            out[key] = value  # a bare word is a string
+    return out
