@@ -17,7 +17,6 @@ import importlib
 import importlib.util
 import os
 import platform
-import re
 import sys
 import time
 from collections.abc import Callable
@@ -30,6 +29,9 @@ from tqdm import tqdm
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from sb3_adama.envs.mpe import SCENARIOS, make_vec_env  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from docs_section import write_section  # noqa: E402
 
 SECTION = "## Environment speed"
 # mpe2 1.2 renamed simple_spread_v3 (mpe2 1.1) to simple_spread_v4: the same task.
@@ -114,19 +116,6 @@ def table(reference: float, rows: list[tuple[str, str, int, float]]) -> str:
     return "\n".join(lines)
 
 
-def write_section(path: Path, body: str) -> None:
-    """Replace (or add) the ``## Environment speed`` section of ``path``, leaving the other sections alone."""
-    text = path.read_text() if path.exists() else "# Benchmarks\n"
-    section = f"{SECTION}\n\n{body.strip()}\n"
-    pattern = re.compile(rf"^{re.escape(SECTION)}\s*\n.*?(?=^## |\Z)", re.S | re.M)
-    if pattern.search(text):
-        text = pattern.sub(lambda _: section + "\n", text, count=1).rstrip("\n") + "\n"
-    else:
-        text = text.rstrip("\n") + "\n\n" + section
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(text)
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--seconds", type=float, default=1.5, help="wall time per measurement (default 1.5)")
@@ -159,7 +148,7 @@ def main() -> None:
             f"Best of {args.repeats} interleaved rounds of {args.seconds:g} s each.\n\n"
             f"```\n{command}\n```\n\n{result}\n\nMeasured on: {machine}."
         )
-        write_section(args.docs, body)
+        write_section(args.docs, SECTION, body)
         print(f"wrote the table under '{SECTION}' in {args.docs}")
 
 

@@ -26,7 +26,6 @@ import importlib
 import importlib.util
 import os
 import platform
-import re
 import sys
 import time
 from pathlib import Path
@@ -38,6 +37,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from sb3_adama import MADDPG  # noqa: E402
 from sb3_adama.envs import JointActionWrapper  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from docs_section import write_section  # noqa: E402
 
 SECTION = "## Peer-task throughput"
 SPREAD = "mpe2.simple_spread_v4" if importlib.util.find_spec("mpe2.simple_spread_v4") else "mpe2.simple_spread_v3"
@@ -141,14 +143,6 @@ def table(rows: list[tuple[str, float, float | None, float | None]]) -> str:
     return "\n".join(lines)
 
 
-def write_section(path: Path, body: str) -> None:
-    text = path.read_text() if path.exists() else "# Benchmarks\n"
-    section = f"{SECTION}\n\n{body}\n"
-    pattern = re.compile(rf"^{re.escape(SECTION)}\n.*?(?=^## |\Z)", re.DOTALL | re.MULTILINE)
-    text = pattern.sub(lambda _: section + "\n", text) if pattern.search(text) else text.rstrip() + "\n\n" + section
-    path.write_text(text)
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--steps", type=int, default=20_000, help="env steps per measurement")
@@ -173,7 +167,7 @@ def main() -> None:
             f"`learn()`'s wall time. Best of {args.rounds} interleaved rounds of {args.steps:,} env steps.\n\n"
             f"```\n{command}\n```\n\n{result}\n\nMeasured on: {machine}."
         )
-        write_section(args.docs, body)
+        write_section(args.docs, SECTION, body)
         print(f"wrote the table under '{SECTION}' in {args.docs}")
 
 
