@@ -4,7 +4,7 @@ import io
 import pathlib
 import warnings
 from collections.abc import Iterable, Sequence
-from typing import Any, ClassVar, TypeVar
+from typing import Any, ClassVar, NamedTuple, TypeVar
 
 import numpy as np
 import torch as th
@@ -29,6 +29,32 @@ SelfMADDPG = TypeVar("SelfMADDPG", bound="MADDPG")
 
 # Version of the extra state MADDPG saves beside SB3's (random generators, exploration position).
 _SAVE_FORMAT_VERSION = 1
+
+
+class ActorObjective(NamedTuple):
+    """J = mean Q(o, pi(o)) at one minibatch, with what its gradients and the contributions are taken from."""
+
+    # J, differentiable in the actions (and the critic).
+    value: th.Tensor
+    # pi(o), differentiable in the actors' parameters.
+    actions_pi: th.Tensor
+    # pi(o) detached, the leaf J was differentiated at.
+    actions: th.Tensor
+    # dJ/da (with its graph for order 2's Hessian-vector product).
+    dj_da: th.Tensor
+    # dJ/dphi, empty unless the controller needs the critic contribution.
+    dj_dphi: list[th.Tensor]
+    # Each actor's action and layer inputs (for Actor.jvp), or None when no contribution needs them.
+    actor_caches: list[tuple[th.Tensor, list[th.Tensor]]] | None
+
+
+class ActorStep(NamedTuple):
+    """The actors' side of one update: J, the descent gradients -g_i, and the contributions (None if not needed)."""
+
+    objective: th.Tensor
+    descent_grads: list[list[th.Tensor]]
+    critic_contribution: float | None
+    actor_contributions: np.ndarray | None
 
 
 def _group_dots(xs: Sequence[Sequence[th.Tensor]], ys: Sequence[Sequence[th.Tensor]]) -> np.ndarray:
@@ -413,7 +439,8 @@ class MADDPG(OffPolicyAlgorithm):
             critic_grads = th.autograd.grad(critic_loss, critic_params)
 
             # Actors' objective J = mean Q(o, pi_1(o_1), ..., pi_N(o_N)), its gradients g_i = dJ/dtheta_i (as -g_i, what
-            # the optimizers descend) and the contributions the controller asks for, all at the pre-update parameters.
+            # the optimizers descend) and the contributions the controller asks for, all at the pre-update parameters:
+            # the critic's c (eq. 2) and the actors' d (eq. 1 or 3).
             objective, descent_grads, critic_contribution, actor_contributions = (
                 self._actor_gradients_and_contributions(data.observations, critic_grads)
             )
@@ -444,80 +471,106 @@ class MADDPG(OffPolicyAlgorithm):
         self.logger.record("train/critic_loss", float(np.mean(critic_losses)))
         self.logger.record("train/actor_loss", -float(np.mean(actor_objectives)))
 
-    def _actor_gradients_and_contributions(
-        self, obs: th.Tensor, critic_grads: Sequence[th.Tensor]
-    ) -> tuple[th.Tensor, list[list[th.Tensor]], float | None, np.ndarray | None]:
+    def _actor_gradients_and_contributions(self, obs: th.Tensor, critic_grads: Sequence[th.Tensor]) -> ActorStep:
         """
-        J, the actors' descent gradients -g_i, and the contributions the controller needs (``None`` for the others).
-
-        One backward pass of J, split at the joint action: dJ/da (and dJ/dphi, for the critic contribution)
-        through the critic, then -g_i through the actors. With ``direction="optimizer"`` the step per unit of
-        learning rate is the optimizer's update direction p (for plain SGD, p is the gradient itself):
-
-        - critic contribution c = |<p_c, dJ/dphi>| with p_c the critic's direction for d(delta)/d(phi) (eq. 2);
-        - actor contributions, by the controller's ``order``, with p_i actor i's ascent direction,
-          u_i = (da_i/dtheta_i) p_i per sample and v = sum_j l_a_j u_j: ``1``: d_i = <g_i, p_i> (eq. 1); ``2``:
-          d_i = <g_i, p_i> + mean u_i^T (H v)_i with H the critic's Hessian in the actions (eq. 3, one
-          Hessian-vector product, skipped for a piecewise-linear critic whose H is zero); ``"lookahead"``:
-          d_i = mean <dQ/da_i at (o, pi(o) + v), u_i>.
+        The actors' side of one update at the pre-update parameters: J, the actors' descent gradients -g_i, and the
+        contributions the controller needs (``None`` for the others). One backward pass of J, split at the joint
+        action: dJ/da (and dJ/dphi, for the critic contribution) through the critic, then -g_i through the actors.
 
         :param obs: the minibatch of joint observations
         :param critic_grads: d(delta)/d(phi), the TD loss gradient
-        :return: J, the -g_i (one list of tensors per agent, what the actors' optimizer descends), c, d
         """
         controller = self.lr_controller
-        need_c, need_d = controller.needs_critic_contribution, controller.needs_actor_contributions
-        order = controller.order
-        hessian_term = need_d and order == 2 and not self._hessian_is_zero
-        critic_params = list(self.critic.parameters())
-        actor_params = [list(actor.parameters()) for actor in self.actors]
+        objective = self._actor_objective(obs)
+        descent_grads = self._descent_gradients(objective)
+        critic_contribution = None
+        if controller.needs_critic_contribution:
+            critic_contribution = self._critic_contribution(critic_grads, objective.dj_dphi)
+        actor_contributions = None
+        if controller.needs_actor_contributions:
+            actor_contributions = self._actor_contributions(obs, objective, descent_grads)
+        return ActorStep(objective.value.detach(), descent_grads, critic_contribution, actor_contributions)
 
-        needs_u = need_d and (order == "lookahead" or hessian_term)
-        if needs_u:
+    @property
+    def _hessian_term(self) -> bool:
+        """Whether the actor contributions need the critic's action Hessian (order 2 with a smooth critic)."""
+        controller = self.lr_controller
+        return controller.needs_actor_contributions and controller.order == 2 and not self._hessian_is_zero
+
+    def _actor_objective(self, obs: th.Tensor) -> ActorObjective:
+        """J = mean Q(o, pi(o)) and its gradients in the joint action and (if the controller needs it) the critic."""
+        controller = self.lr_controller
+        # The action tangents of lookahead and order 2 push through the layer inputs of this forward pass.
+        keep_inputs = controller.needs_actor_contributions and (controller.order == "lookahead" or self._hessian_term)
+        if keep_inputs:
             actions_pi, actor_caches = self.policy.forward_with_inputs(obs)
         else:
-            actions_pi = self.policy(obs)
+            actions_pi, actor_caches = self.policy(obs), None
         actions = actions_pi.detach().requires_grad_(True)
-        objective = self.critic(obs, actions).mean()
-        inputs = [actions, *critic_params] if need_c else [actions]
-        grads = th.autograd.grad(objective, inputs, create_graph=hessian_term)
-        dj_da, dj_dphi = grads[0], [g.detach() for g in grads[1:]]
-        flat = th.autograd.grad(actions_pi, [p for params in actor_params for p in params], -dj_da.detach())
+        value = self.critic(obs, actions).mean()
+        critic_params = list(self.critic.parameters()) if controller.needs_critic_contribution else []
+        # With order 2, dJ/da keeps its graph for the Hessian-vector product.
+        grads = th.autograd.grad(value, [actions, *critic_params], create_graph=self._hessian_term)
+        return ActorObjective(value, actions_pi, actions, grads[0], [g.detach() for g in grads[1:]], actor_caches)
+
+    def _descent_gradients(self, objective: ActorObjective) -> list[list[th.Tensor]]:
+        """-g_i = -dJ/dtheta_i for every actor (what the actors' optimizer descends), from dJ/da through the actors."""
+        actor_params = [list(actor.parameters()) for actor in self.actors]
+        flat = th.autograd.grad(
+            objective.actions_pi, [p for params in actor_params for p in params], -objective.dj_da.detach()
+        )
         descent_grads, start = [], 0
         for params in actor_params:
             descent_grads.append(list(flat[start : start + len(params)]))
             start += len(params)
+        return descent_grads
 
-        critic_contribution = None
+    @property
+    def _use_optimizer_directions(self) -> bool:
         # Plain SGD's direction is the gradient itself: no need to ask the optimizer (the paper's setting).
-        use_optimizer = controller.direction == "optimizer" and not self._plain_sgd
-        if need_c:
-            p_c = critic_grads
-            if use_optimizer:
-                p_c = update_direction(self.policy.critic_optimizer, 0, list(critic_grads))
-            critic_contribution = abs(float(_group_dots([p_c], [dj_dphi])[0]))
-        if not need_d:
-            return objective.detach(), descent_grads, critic_contribution, None
+        return self.lr_controller.direction == "optimizer" and not self._plain_sgd
 
+    def _critic_contribution(self, critic_grads: Sequence[th.Tensor], dj_dphi: list[th.Tensor]) -> float:
+        """c = |<p_c, dJ/dphi>| (eq. 2), p_c the critic's update direction for d(delta)/d(phi) (SGD: the gradient)."""
+        critic_dir = list(critic_grads)
+        if self._use_optimizer_directions:
+            critic_dir = update_direction(self.policy.critic_optimizer, 0, critic_dir)
+        return abs(float(_group_dots([critic_dir], [dj_dphi])[0]))
+
+    def _actor_contributions(
+        self, obs: th.Tensor, objective: ActorObjective, descent_grads: list[list[th.Tensor]]
+    ) -> np.ndarray:
+        """
+        The actors' contributions d by the controller's ``order``, with p_i actor i's ascent direction (SGD: g_i),
+        u_i = (da_i/dtheta_i) p_i per sample and v = sum_j l_a_j u_j: ``1``: d_i = <g_i, p_i> (eq. 1); ``2``:
+        d_i = <g_i, p_i> + mean u_i^T (H v)_i, H the critic's Hessian in the actions (eq. 3, one Hessian-vector
+        product; a piecewise-linear critic's H is zero and the term is skipped); ``"lookahead"``:
+        d_i = mean <dQ/da_i at (o, pi(o) + v), u_i>.
+        """
         # The actors descend -J: their optimizers step by -l_a_i q_i with q_i their direction for -g_i, so the
         # ascent direction is p_i = -q_i, and <g_i, p_i> = <-g_i, q_i>.
-        q = update_directions(self.policy.actors_optimizer, descent_grads) if use_optimizer else descent_grads
+        descent_dirs = descent_grads
+        if self._use_optimizer_directions:
+            descent_dirs = update_directions(self.policy.actors_optimizer, descent_grads)
+        order = self.lr_controller.order
         if order == 1 or (order == 2 and self._hessian_is_zero):
-            return objective.detach(), descent_grads, critic_contribution, _group_dots(descent_grads, q)
+            return _group_dots(descent_grads, descent_dirs)
 
         # u_i = (da_i/dtheta_i) p_i = -(da_i/dtheta_i) q_i: a JVP of each actor along its own step, pushed through
-        # the layer inputs of the forward pass above.
-        u = [-actor.jvp(inputs, action, q_i) for actor, (action, inputs), q_i in zip(self.actors, actor_caches, q)]
-        lrs = th.as_tensor(controller.actor_lrs, dtype=obs.dtype, device=obs.device)
-        v = th.cat([lrs[i] * u_i for i, u_i in enumerate(u)], dim=1)
+        # the layer inputs of the forward pass of J.
+        action_tangents = [
+            -actor.jvp(inputs, action, direction)
+            for actor, (action, inputs), direction in zip(self.actors, objective.actor_caches, descent_dirs)
+        ]
+        lrs = th.as_tensor(self.lr_controller.actor_lrs, dtype=obs.dtype, device=obs.device)
+        joint_tangent = th.cat([lrs[i] * u_i for i, u_i in enumerate(action_tangents)], dim=1)
         if order == 2:
-            # (H v) / B from one more backward through the graph of dJ/da (create_graph above).
-            along = th.autograd.grad(dj_da, actions, grad_outputs=v)[0]
-            first_order = _group_dots(descent_grads, q)
-            return objective.detach(), descent_grads, critic_contribution, first_order + self._per_agent_dots(u, along)
-        shifted = (actions.detach() + v).requires_grad_(True)
+            # (H v) / B from one more backward through the graph of dJ/da.
+            along = th.autograd.grad(objective.dj_da, objective.actions, grad_outputs=joint_tangent)[0]
+            return _group_dots(descent_grads, descent_dirs) + self._per_agent_dots(action_tangents, along)
+        shifted = (objective.actions.detach() + joint_tangent).requires_grad_(True)
         along = th.autograd.grad(self.critic(obs, shifted).mean(), shifted)[0]
-        return objective.detach(), descent_grads, critic_contribution, self._per_agent_dots(u, along)
+        return self._per_agent_dots(action_tangents, along)
 
     def _per_agent_dots(self, u: list[th.Tensor], joint: th.Tensor) -> np.ndarray:
         """sum over the batch of <u_i, joint[:, slice of agent i]> (joint already carries the 1/B of the mean)."""
