@@ -107,7 +107,7 @@ class StopAfter:
     def __init__(self, steps: int) -> None:
         self.steps, self.done = steps, 0
 
-    def __call__(self, increment: int) -> None:
+    def __call__(self, increment: int, latest: float | None = None) -> None:
         self.done += increment
         if self.done >= self.steps:
             raise KeyboardInterrupt

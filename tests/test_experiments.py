@@ -2,6 +2,7 @@
 
 import csv
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -203,3 +204,19 @@ def test_controller_arguments_replace_the_entrys_and_the_methods(tmp_path):
     controller = build(fixed).lr_controller
     assert controller.critic_lr == 0.002 and np.isclose(np.linalg.norm(controller.actor_lrs), 0.004)
     assert fixed.settings()["model_kwargs"]["lr_controller_kwargs"]["critic_lr"] == 0.002  # part of the run's identity
+
+
+def test_the_progress_bar_shows_the_latest_evaluation_return(tmp_path, capsys):
+    code = main([
+        "run", "--env", "gt", "--methods", "fixed", "--seeds", "1", "--timesteps", "600", "--eval-freq", "200",
+        "--eval-episodes", "2", "--output", str(tmp_path), "--workers", "1",
+        "--hyperparams", *[f"{key}={value}" for key, value in FAST.items()],
+    ])  # fmt: skip
+    assert code == 0
+    err = capsys.readouterr().err
+    run = tmp_path / "maddpg" / "sb3_adama-GoingTogether-v0" / "fixed" / "seed_0"
+    evaluations = (run / "evaluations.csv").read_text().splitlines()[1:]
+    shown = re.findall(r"fixed/seed_0: eval (-?[\d.e+-]+)", err)
+    # The bar shows the run's evaluation returns as they come (and tqdm its rate and time left).
+    assert shown and "step/s" in err
+    assert {float(value) for value in shown} <= {float(f"{float(row.split(',')[2]):.4g}") for row in evaluations}

@@ -291,24 +291,34 @@ class EvaluationRecorder(BaseCallback):
 
 
 class ProgressReporter(BaseCallback):
-    """Hands the env steps done so far to ``report`` (as increments), about every hundredth of the budget."""
+    """
+    Hands the env steps done so far to ``report`` (as increments), about every hundredth of the budget, with the
+    latest evaluation return of ``recorder`` (None before the first).
+    """
 
-    def __init__(self, report: Callable[[int], None], every: int) -> None:
+    def __init__(
+        self, report: Callable[[int, float | None], None], every: int, recorder: EvaluationRecorder | None = None
+    ) -> None:
         super().__init__()
         self.report = report
+        self.recorder = recorder
         self.every = max(1, every)
         self._reported = 0
 
     def _on_step(self) -> bool:
         if self.num_timesteps - self._reported >= self.every:
-            self.report(self.num_timesteps - self._reported)
+            self.report(self.num_timesteps - self._reported, self._latest())
             self._reported = self.num_timesteps
         return True
 
     def _on_training_end(self) -> None:
         if self.num_timesteps > self._reported:
-            self.report(self.num_timesteps - self._reported)
+            self.report(self.num_timesteps - self._reported, self._latest())
             self._reported = self.num_timesteps
+
+    def _latest(self) -> float | None:
+        records = self.recorder.records if self.recorder is not None else []
+        return records[-1]["mean_return"] if records else None
 
 
 def package_versions() -> dict[str, str]:
@@ -328,14 +338,15 @@ def _make_env(spec: RunSpec, n_envs: int, seed: int) -> VecEnv:
     return make_env(spec.env_id, n_envs, seed, dict(spec.env_kwargs))
 
 
-def run_one(spec: RunSpec, report: Callable[[int], None] | None = None) -> dict[str, Any]:
+def run_one(spec: RunSpec, report: Callable[[int, float | None], None] | None = None) -> dict[str, Any]:
     """
     Train one run, unless it is finished: then return its summary. An interrupted run continues from its last
     good checkpoint (it says so on stderr, and why it passed over a checkpoint it could not use); without one, its
     folder is deleted and it starts again.
 
     :param spec: the run
-    :param report: called with increments of env steps while training (for a progress bar)
+    :param report: called with increments of env steps and the latest evaluation return while training (for a
+        progress bar)
     :return: the run's summary (what ``done.json`` holds)
     """
     if spec.is_done():
@@ -388,7 +399,7 @@ def run_one(spec: RunSpec, report: Callable[[int], None] | None = None) -> dict[
     if spec.tensorboard:
         callbacks.append(LearningRateLogger(log_freq=spec.log_freq))
     if report is not None:
-        callbacks.append(ProgressReporter(report, spec.timesteps // 100))
+        callbacks.append(ProgressReporter(report, spec.timesteps // 100, recorder))
     # Training in pieces that end at the checkpoints: learn() loops while the env steps are below its target, so
     # pieces with targets rising to the budget run the very loop one call would (checkpoints change no result).
     first = checkpoint is None
@@ -512,7 +523,7 @@ def _init_worker(parent: int, threads: int, progress: Any) -> None:
 
 
 def _run_in_worker(spec: RunSpec, index: int) -> dict[str, Any]:
-    return run_one(spec, report=lambda steps: _progress.put((index, steps)))
+    return run_one(spec, report=lambda steps, latest: _progress.put((index, steps, latest)))
 
 
 def run_experiments(
@@ -566,7 +577,7 @@ def run_experiments(
                 try:
                     for index, spec in pending:
                         try:
-                            finished(index, run_one(spec, report=bar.update))
+                            finished(index, run_one(spec, report=_progress_report(bar, spec.name)))
                         except Exception as error:  # noqa: BLE001  (the other runs go on; reported at the end)
                             failures.append((spec, error))
                 finally:
@@ -613,14 +624,14 @@ def _run_in_pool(
         try:
             while futures:
                 done, _ = concurrent.futures.wait(futures, timeout=0.5, return_when="FIRST_COMPLETED")
-                _drain(progress, bar)
+                _drain(progress, bar, specs)
                 for future in done:
                     index = futures.pop(future)
                     try:
                         finished(index, future.result())
                     except Exception as error:  # noqa: BLE001
                         failures.append((specs[index], error))
-            _drain(progress, bar)
+            _drain(progress, bar, specs)
         except BaseException:
             # Interrupted (Ctrl-C, SIGTERM): the workers' runs are stopped, not waited for.
             for future in futures:
@@ -637,13 +648,24 @@ def _terminate_workers(pool: concurrent.futures.ProcessPoolExecutor) -> None:
         process.terminate()
 
 
-def _drain(progress: Any, bar: Any) -> None:
+def _progress_report(bar: Any, name: str) -> Callable[[int, float | None], None]:
+    """A run's report to the progress bar: its env steps (the bar's rate and time left follow), its latest return."""
+
+    def report(steps: int, latest: float | None) -> None:
+        bar.update(steps)
+        if latest is not None:
+            bar.set_postfix_str(f"{name}: eval {latest:.4g}", refresh=False)
+
+    return report
+
+
+def _drain(progress: Any, bar: Any, specs: Sequence[RunSpec]) -> None:
     while True:
         try:
-            _, steps = progress.get_nowait()
+            index, steps, latest = progress.get_nowait()
         except queue.Empty:
             return
-        bar.update(steps)
+        _progress_report(bar, specs[index].name)(steps, latest)
 
 
 def plan_runs(
