@@ -5,14 +5,10 @@
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
-from pettingzoo import AECEnv
-from pettingzoo.utils.conversions import parallel_to_aec
 
 from sb3_adama.envs.mpe.core import LANDMARK_COLOR, BatchedWorld, _check_count
-from sb3_adama.envs.mpe.parallel import MPEParallelEnv
+from sb3_adama.envs.mpe.parallel import scenario_faces
 
 
 class ClusteringWorld(BatchedWorld):
@@ -75,29 +71,4 @@ class ClusteringWorld(BatchedWorld):
         return [(centre, 0.5 * self.agent_size, LANDMARK_COLOR)] + super()._render_items(index)
 
 
-class ClusteringEnv(MPEParallelEnv):
-    """
-    PettingZoo ``ParallelEnv`` of AdaMa's clustering (Jiang & Lu, AAMAS 2023): :class:`ClusteringWorld` at batch 1.
-
-    :param render_mode: ``"rgb_array"`` or ``None``
-    :param kwargs: the scenario's arguments, see :class:`ClusteringWorld` (all but ``n_envs``)
-    """
-
-    metadata = {**MPEParallelEnv.metadata, "name": "clustering_v0"}
-
-    def __init__(self, render_mode: str | None = None, **kwargs: Any) -> None:
-        super().__init__(ClusteringWorld(n_envs=1, **kwargs), render_mode=render_mode)
-
-
-def parallel_env(**kwargs: Any) -> ClusteringEnv:
-    """:param kwargs: see :class:`ClusteringEnv`"""
-    return ClusteringEnv(**kwargs)
-
-
-def env(**kwargs: Any) -> AECEnv:
-    """
-    The AEC version: agents act in turn, and the world steps once all have acted.
-
-    :param kwargs: see :class:`ClusteringEnv`
-    """
-    return parallel_to_aec(parallel_env(**kwargs))
+ClusteringEnv, parallel_env, env = scenario_faces(ClusteringWorld, "clustering_v0", "clustering")

@@ -5,14 +5,10 @@
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
-from pettingzoo import AECEnv
-from pettingzoo.utils.conversions import parallel_to_aec
 
 from sb3_adama.envs.mpe.core import PALETTE, BatchedWorld
-from sb3_adama.envs.mpe.parallel import MPEParallelEnv
+from sb3_adama.envs.mpe.parallel import scenario_faces
 
 
 class CooperativeNavigationWorld(BatchedWorld):
@@ -72,30 +68,6 @@ class CooperativeNavigationWorld(BatchedWorld):
         return items + super()._render_items(index)[self.n_landmarks :]
 
 
-class CooperativeNavigationEnv(MPEParallelEnv):
-    """
-    PettingZoo ``ParallelEnv`` of AdaMa's cooperative navigation (Jiang & Lu, AAMAS 2023):
-    :class:`CooperativeNavigationWorld` at batch 1.
-
-    :param render_mode: ``"rgb_array"`` or ``None``
-    :param kwargs: the scenario's arguments, see :class:`CooperativeNavigationWorld` (all but ``n_envs``)
-    """
-
-    metadata = {**MPEParallelEnv.metadata, "name": "cooperative_navigation_v0"}
-
-    def __init__(self, render_mode: str | None = None, **kwargs: Any) -> None:
-        super().__init__(CooperativeNavigationWorld(n_envs=1, **kwargs), render_mode=render_mode)
-
-
-def parallel_env(**kwargs: Any) -> CooperativeNavigationEnv:
-    """:param kwargs: see :class:`CooperativeNavigationEnv`"""
-    return CooperativeNavigationEnv(**kwargs)
-
-
-def env(**kwargs: Any) -> AECEnv:
-    """
-    The AEC version: agents act in turn, and the world steps once all have acted.
-
-    :param kwargs: see :class:`CooperativeNavigationEnv`
-    """
-    return parallel_to_aec(parallel_env(**kwargs))
+CooperativeNavigationEnv, parallel_env, env = scenario_faces(
+    CooperativeNavigationWorld, "cooperative_navigation_v0", "cooperative navigation"
+)

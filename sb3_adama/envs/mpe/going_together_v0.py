@@ -5,14 +5,10 @@
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
-from pettingzoo import AECEnv
-from pettingzoo.utils.conversions import parallel_to_aec
 
 from sb3_adama.envs.mpe.core import BatchedWorld, _check_count
-from sb3_adama.envs.mpe.parallel import MPEParallelEnv
+from sb3_adama.envs.mpe.parallel import scenario_faces
 
 
 class GoingTogetherWorld(BatchedWorld):
@@ -81,30 +77,4 @@ class GoingTogetherWorld(BatchedWorld):
         return distance[:, :n].sum(axis=1) * (-1.0 / n) - distance[:, n:].sum(axis=1) * (1.0 / self._n_pairs)
 
 
-class GoingTogetherEnv(MPEParallelEnv):
-    """
-    PettingZoo ``ParallelEnv`` of AdaMa's going together (Jiang & Lu, AAMAS 2023): :class:`GoingTogetherWorld`
-    at batch 1.
-
-    :param render_mode: ``"rgb_array"`` or ``None``
-    :param kwargs: the scenario's arguments, see :class:`GoingTogetherWorld` (all but ``n_envs``)
-    """
-
-    metadata = {**MPEParallelEnv.metadata, "name": "going_together_v0"}
-
-    def __init__(self, render_mode: str | None = None, **kwargs: Any) -> None:
-        super().__init__(GoingTogetherWorld(n_envs=1, **kwargs), render_mode=render_mode)
-
-
-def parallel_env(**kwargs: Any) -> GoingTogetherEnv:
-    """:param kwargs: see :class:`GoingTogetherEnv`"""
-    return GoingTogetherEnv(**kwargs)
-
-
-def env(**kwargs: Any) -> AECEnv:
-    """
-    The AEC version: agents act in turn, and the world steps once all have acted.
-
-    :param kwargs: see :class:`GoingTogetherEnv`
-    """
-    return parallel_to_aec(parallel_env(**kwargs))
+GoingTogetherEnv, parallel_env, env = scenario_faces(GoingTogetherWorld, "going_together_v0", "going together")

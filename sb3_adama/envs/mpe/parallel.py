@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import copy
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 from gymnasium import logger, spaces
-from pettingzoo import ParallelEnv
+from pettingzoo import AECEnv, ParallelEnv
+from pettingzoo.utils.conversions import parallel_to_aec
 
 from sb3_adama.envs.mpe.core import BatchedWorld
 
@@ -112,3 +114,42 @@ class MPEParallelEnv(ParallelEnv):
 
     def close(self) -> None:
         pass
+
+
+def scenario_faces(world_class: type[BatchedWorld], name: str, label: str) -> tuple[type, Callable, Callable]:
+    """
+    One scenario's PettingZoo faces, the same for all four: its ``ParallelEnv`` class (``world_class`` at batch 1),
+    ``parallel_env(**kwargs)`` and ``env(**kwargs)`` (the AEC version: agents act in turn, and the world steps once
+    all have acted). They belong to ``world_class``'s module, under the names that module gives them, so that they
+    pickle by reference.
+
+    :param world_class: the scenario's batched simulator
+    :param name: the PettingZoo name (``"going_together_v0"``), also the module's
+    :param label: the scenario's name in prose (``"going together"``)
+    """
+    module = world_class.__module__
+    class_name = world_class.__name__.replace("World", "Env")
+
+    def __init__(self: MPEParallelEnv, render_mode: str | None = None, **kwargs: Any) -> None:
+        MPEParallelEnv.__init__(self, world_class(n_envs=1, **kwargs), render_mode=render_mode)
+
+    doc = (
+        f"PettingZoo ``ParallelEnv`` of AdaMa's {label} (Jiang & Lu, AAMAS 2023): :class:`{world_class.__name__}` at "
+        f"batch 1.\n\n:param render_mode: ``\"rgb_array\"`` or ``None``\n:param kwargs: the scenario's arguments, see "
+        f":class:`{world_class.__name__}` (all but ``n_envs``)"
+    )
+    metadata = {**MPEParallelEnv.metadata, "name": name}
+    namespace = {"__init__": __init__, "__doc__": doc, "__module__": module, "metadata": metadata}
+    env_class = type(class_name, (MPEParallelEnv,), namespace)
+
+    def parallel_env(**kwargs: Any) -> MPEParallelEnv:
+        return env_class(**kwargs)
+
+    def env(**kwargs: Any) -> AECEnv:
+        return parallel_to_aec(parallel_env(**kwargs))
+
+    for function, text in ((parallel_env, f"The {label} ``ParallelEnv``: :param kwargs: see :class:`{class_name}`"),
+                           (env, f"The AEC version of {label}: agents act in turn, and the world steps once all have "
+                                 f"acted. :param kwargs: see :class:`{class_name}`")):  # fmt: skip
+        function.__module__, function.__qualname__, function.__doc__ = module, function.__name__, text
+    return env_class, parallel_env, env

@@ -5,14 +5,10 @@
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
-from pettingzoo import AECEnv
-from pettingzoo.utils.conversions import parallel_to_aec
 
 from sb3_adama.envs.mpe.core import BatchedWorld, StateBlock, _check_count, _check_positive
-from sb3_adama.envs.mpe.parallel import MPEParallelEnv
+from sb3_adama.envs.mpe.parallel import scenario_faces
 
 PREY_COLOR = np.array([46, 204, 64], dtype=np.uint8)
 PREDATOR_COLOR = np.array([214, 69, 65], dtype=np.uint8)
@@ -123,30 +119,4 @@ class PredatorPreyWorld(BatchedWorld):
         return items + [(xy, self.agent_size, PREDATOR_COLOR) for xy in self._agent_pos[index]]
 
 
-class PredatorPreyEnv(MPEParallelEnv):
-    """
-    PettingZoo ``ParallelEnv`` of AdaMa's predator-prey (Jiang & Lu, AAMAS 2023): :class:`PredatorPreyWorld` at
-    batch 1. The agents are the predators ``predator_0 ... predator_{n-1}``; the prey is part of the world.
-
-    :param render_mode: ``"rgb_array"`` or ``None``
-    :param kwargs: the scenario's arguments, see :class:`PredatorPreyWorld` (all but ``n_envs``)
-    """
-
-    metadata = {**MPEParallelEnv.metadata, "name": "predator_prey_v0"}
-
-    def __init__(self, render_mode: str | None = None, **kwargs: Any) -> None:
-        super().__init__(PredatorPreyWorld(n_envs=1, **kwargs), render_mode=render_mode)
-
-
-def parallel_env(**kwargs: Any) -> PredatorPreyEnv:
-    """:param kwargs: see :class:`PredatorPreyEnv`"""
-    return PredatorPreyEnv(**kwargs)
-
-
-def env(**kwargs: Any) -> AECEnv:
-    """
-    The AEC version: agents act in turn, and the world steps once all have acted.
-
-    :param kwargs: see :class:`PredatorPreyEnv`
-    """
-    return parallel_to_aec(parallel_env(**kwargs))
+PredatorPreyEnv, parallel_env, env = scenario_faces(PredatorPreyWorld, "predator_prey_v0", "predator-prey")
