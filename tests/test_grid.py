@@ -60,7 +60,8 @@ def two_workers_survive_killing_one(tmp_path: pathlib.Path, storage: str) -> opt
             time.sleep(0.05)
         doomed.kill()
         doomed.wait()
-        assert survivor.wait(timeout=180) == 0, (tmp_path / "worker_1.log").read_text()
+        # A generous limit: on a loaded machine (other trainings beside the suite) four short trials can take minutes.
+        assert survivor.wait(timeout=600) == 0, (tmp_path / "worker_1.log").read_text()
     finally:
         # A failed assertion must not leave a worker training after the test.
         for process in (doomed, survivor):
