@@ -10,7 +10,7 @@ from typing import Any
 from sb3_adama.common.utils import parse_key_values
 from sb3_adama.experiments.config import ALGORITHMS, default_config, is_mpe, resolve_env_id
 from sb3_adama.experiments.methods import FIGURE_3, FIGURE_9, METHODS, parse_methods
-from sb3_adama.experiments.runner import DEFAULT_CHECKPOINT_FREQ
+from sb3_adama.experiments.spec import DEFAULT_CHECKPOINT_FREQ
 
 DESCRIPTION = """\
 Rerun the comparisons of Jiang & Lu, "Adaptive Learning Rates for Multi-Agent Reinforcement Learning" (AAMAS 2023)

@@ -30,8 +30,9 @@ from typing import Any
 
 from sb3_adama.common.utils import optional_import
 from sb3_adama.experiments.config import env_tag
-from sb3_adama.experiments.processes import exit_with_parent, sigterm_as_interrupt
-from sb3_adama.experiments.runner import RunSpec, available_cores, jsonable, run_one
+from sb3_adama.experiments.processes import sigterm_as_interrupt, start_worker
+from sb3_adama.experiments.runner import available_cores, run_one
+from sb3_adama.experiments.spec import RunSpec, jsonable
 
 PARAMS = ("critic_lr", "actor_lr_norm")
 PAPER_GRID = tuple(round(0.001 * k, 10) for k in range(1, 11))
@@ -257,6 +258,11 @@ def _objective(search: GridSearch) -> Any:
     def objective(trial: Any) -> float:
         critic_lr = trial.suggest_float("critic_lr", min(search.critic_lrs), max(search.critic_lrs))
         actor_lr_norm = trial.suggest_float("actor_lr_norm", min(search.actor_lr_norms), max(search.actor_lr_norms))
+        storage = trial.study._storage
+        if getattr(storage, "heartbeat_interval", None) and hasattr(storage, "record_heartbeat"):
+            # A trial without any heartbeat is never stale: a worker killed before Optuna's heartbeat thread first
+            # wrote would leave its trial running forever, never re-queued. Record one before any work.
+            storage.record_heartbeat(trial._trial_id)
         print(f"trial {trial.number} started: critic_lr={critic_lr:g} actor_lr_norm={actor_lr_norm:g}", flush=True)
         summaries = [run_one(search.run_spec(critic_lr, actor_lr_norm, seed)) for seed in search.seeds]
         score = sum(s["final_mean_return"] for s in summaries) / len(summaries)
@@ -344,10 +350,7 @@ def requeue_running(search: GridSearch) -> int:
 
 
 def _work_quietly(search: GridSearch, threads: int, parent: int) -> None:
-    import torch as th
-
-    exit_with_parent(parent)
-    th.set_num_threads(threads)
+    start_worker(parent, threads)
     work(search, progress_bar=False)
 
 

@@ -47,3 +47,14 @@ def exit_with_parent(parent: int, poll_seconds: float = 0.5) -> None:
         os._exit(1)  # no cleanup to wait for: the run's folder is an interrupted run
 
     threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
+
+
+def start_worker(parent: int, threads: int) -> None:
+    """
+    The start of every worker process the package spawns (runs, grid trials): stop with the parent (see
+    :func:`exit_with_parent`) and train with ``threads`` torch threads, its share of the cores.
+    """
+    import torch as th
+
+    exit_with_parent(parent)
+    th.set_num_threads(threads)

@@ -18,14 +18,15 @@ A run lives in ``OUTPUT/<algo>/<env>/<method>/seed_<k>/``:
 
 ``OUTPUT/results.csv`` (every evaluation of every finished run) and ``OUTPUT/summary.csv`` (one line per finished
 run) are rebuilt from those files whenever a run finishes.
+
+This module trains: :func:`run_one` (one run, continued from its checkpoint) and :func:`run_experiments` (many, in
+worker processes). What a run is and how a comparison's runs are planned is :mod:`~sb3_adama.experiments.spec`; what
+a run records, :mod:`~sb3_adama.experiments.recording`; its checkpoints, :mod:`~sb3_adama.experiments.checkpoints`.
 """
 
 from __future__ import annotations
 
 import concurrent.futures
-import copy
-import csv
-import dataclasses
 import json
 import multiprocessing
 import os
@@ -33,17 +34,14 @@ import pathlib
 import queue
 import shutil
 import sys
-import time
 from collections.abc import Callable, Sequence
 from typing import Any
 
-import numpy as np
 import torch as th
 from stable_baselines3.common.callbacks import BaseCallback
-from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.vec_env import VecEnv
 
-from sb3_adama.envs.registry import env_tag, is_mpe, make_env
+from sb3_adama.envs.registry import is_mpe, make_env
 from sb3_adama.experiments.checkpoints import (
     ReplayableEnv,
     find_checkpoint,
@@ -53,272 +51,21 @@ from sb3_adama.experiments.checkpoints import (
     write_checkpoint,
 )
 from sb3_adama.experiments.config import algorithm_class
-from sb3_adama.experiments.methods import get_method
-from sb3_adama.experiments.processes import exit_with_parent, sigterm_as_interrupt
+from sb3_adama.experiments.processes import sigterm_as_interrupt, start_worker
+from sb3_adama.experiments.recording import (  # noqa: F401  (the results files' fields, also imported from here)
+    EVALUATION_FIELDS,
+    RESULT_FIELDS,
+    SUMMARY_FIELDS,
+    EvaluationRecorder,
+    ProgressReporter,
+    collect_results,
+    write_atomic,
+)
+from sb3_adama.experiments.spec import DEFAULT_CHECKPOINT_FREQ, RunSpec, check_finished, plan_runs  # noqa: F401
 from sb3_adama.version import __version__
 
-EVALUATION_FIELDS = ("timesteps", "episodes", "mean_return", "std_return", "eval_episodes", "wall_time_s")
-RESULT_FIELDS = ("algo", "env", "method", "seed", *EVALUATION_FIELDS)
-SUMMARY_FIELDS = (
-    "algo", "env", "method", "seed", "timesteps", "episodes", "n_updates", "final_mean_return", "final_std_return",
-    "best_mean_return", "wall_time_s",
-)  # fmt: skip
 # Evaluation episodes start from the same states for every method and seed of a comparison.
 EVAL_SEED = 1_000_000
-# Env steps between two checkpoints of a run (a MuJoCo run of 3e5 steps at ~100 steps/s: one every ~8 minutes).
-DEFAULT_CHECKPOINT_FREQ = 50_000
-
-
-@dataclasses.dataclass
-class RunSpec:
-    """
-    One training run.
-
-    :param algo: ``"maddpg"`` or ``"dop"``
-    :param env_id: registered Gymnasium id
-    :param method: a name of :data:`sb3_adama.experiments.methods.METHODS`
-    :param seed: seed of the model, its env and its exploration
-    :param directory: the run's folder
-    :param timesteps: training budget in env steps
-    :param eval_freq: evaluate every this many env steps (and before training, and at the end)
-    :param eval_episodes: evaluation episodes per evaluation
-    :param n_envs: env copies stepped together (the MPE scenarios as one batched vector env)
-    :param env_kwargs: the env's arguments
-    :param model_kwargs: the constructor arguments: the config entry's with the method's changes
-    :param controller_overrides: controller arguments replacing some in ``model_kwargs`` (the grid search's rates)
-    :param tensorboard: write the tensorboard log
-    :param save_model: save the final model
-    :param log_freq: ``LearningRateLogger``'s frequency, in gradient steps
-    :param device: torch device
-    :param checkpoint_freq: write a checkpoint every this many env steps (0: none). Not a setting of the results:
-        a run gives the same results whatever it is, interrupted or not.
-    """
-
-    algo: str
-    env_id: str
-    method: str
-    seed: int
-    directory: str
-    timesteps: int
-    eval_freq: int
-    eval_episodes: int
-    n_envs: int = 1
-    env_kwargs: dict[str, Any] = dataclasses.field(default_factory=dict)
-    model_kwargs: dict[str, Any] = dataclasses.field(default_factory=dict)
-    controller_overrides: dict[str, Any] = dataclasses.field(default_factory=dict)
-    tensorboard: bool = True
-    save_model: bool = True
-    log_freq: int = 1
-    device: str = "auto"
-    checkpoint_freq: int = DEFAULT_CHECKPOINT_FREQ
-
-    @property
-    def path(self) -> pathlib.Path:
-        return pathlib.Path(self.directory)
-
-    @property
-    def name(self) -> str:
-        return f"{self.algo}/{env_tag(self.env_id)}/{self.method}/seed_{self.seed}"
-
-    def constructor_kwargs(self) -> dict[str, Any]:
-        """The algorithm's arguments (other than env, seed, device, logging): ``model_kwargs`` with the overrides."""
-        # A copy: the algorithm keeps (and fills in) the dicts it is given, such as policy_kwargs.
-        kwargs = copy.deepcopy(self.model_kwargs)
-        kwargs["lr_controller_kwargs"] = {**kwargs.get("lr_controller_kwargs", {}), **self.controller_overrides}
-        return kwargs
-
-    def settings(self) -> dict[str, Any]:
-        """What defines the run's results (not where it runs or what it saves), as JSON values."""
-        return jsonable(
-            {
-                "algo": self.algo,
-                "env": self.env_id,
-                "method": self.method,
-                "seed": self.seed,
-                "timesteps": self.timesteps,
-                "eval_freq": self.eval_freq,
-                "eval_episodes": self.eval_episodes,
-                "n_envs": self.n_envs,
-                "env_kwargs": self.env_kwargs,
-                "model_kwargs": self.constructor_kwargs(),
-            }
-        )
-
-    def is_done(self) -> bool:
-        return (self.path / "done.json").is_file()
-
-
-def jsonable(value: Any) -> Any:
-    """Constructor arguments as JSON values: classes by their import path, tuples as lists."""
-    if isinstance(value, dict):
-        return {str(key): jsonable(item) for key, item in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [jsonable(item) for item in value]
-    if isinstance(value, type):
-        return f"{value.__module__}.{value.__qualname__}"
-    if isinstance(value, (np.floating, np.integer)):
-        return value.item()
-    if value is None or isinstance(value, (bool, int, float, str)):
-        return value
-    return repr(value)
-
-
-def check_finished(specs: Sequence[RunSpec]) -> None:
-    """Raise ``ValueError`` if a finished run in the output was trained with other settings than asked for now."""
-    conflicts = []
-    for spec in specs:
-        if spec.is_done():
-            stored = json.loads((spec.path / "config.json").read_text())["settings"]
-            current = spec.settings()
-            if stored != current:
-                keys = sorted(key for key in set(stored) | set(current) if stored.get(key) != current.get(key))
-                conflicts.append(f"{spec.path} ({', '.join(keys)})")
-    if conflicts:
-        raise ValueError(
-            f"{len(conflicts)} finished run(s) were trained with other settings than these, e.g. "
-            f"{'; '.join(conflicts[:3])}. Finished runs are never trained again: use another --output, or delete them."
-        )
-
-
-# ---------------------------------------------------------------------------------------------- one run
-
-
-class EvaluationRecorder(BaseCallback):
-    """
-    Deterministic evaluation before training, every ``eval_freq`` env steps and at the end: the mean and std of
-    the team return over ``eval_episodes`` episodes (SB3's ``evaluate_policy``), from the same initial states each
-    time; appended to a CSV file and logged as ``eval/mean_reward`` (x: env steps).
-
-    :param eval_env: the evaluation env
-    :param eval_freq: env steps between evaluations
-    :param eval_episodes: episodes per evaluation
-    :param path: the CSV file (created with a header)
-    :param eval_seed: the evaluation env is re-seeded with it before every evaluation
-    :param budget: the run's env steps in all (for the time-left estimate of ``progress.json``)
-    :param state: what :meth:`state` returned at a checkpoint, to continue from (the CSV is rewritten from it)
-    """
-
-    def __init__(
-        self,
-        eval_env: VecEnv,
-        eval_freq: int,
-        eval_episodes: int,
-        path: pathlib.Path,
-        eval_seed: int,
-        budget: int = 0,
-        state: dict[str, Any] | None = None,
-    ) -> None:
-        super().__init__()
-        self.eval_env = eval_env
-        self.eval_freq = eval_freq
-        self.eval_episodes = eval_episodes
-        self.path = path
-        self.eval_seed = eval_seed
-        self.budget = budget
-        state = state or {}
-        self.episodes = int(state.get("episodes", 0))
-        self.records: list[dict[str, float]] = list(state.get("records", []))
-        self._next = int(state.get("next", 0))
-        # Wall time counts the time trained before an interruption, not the time stopped.
-        self._elapsed_before = float(state.get("elapsed", 0.0))
-        self._start = time.time()
-        self._steps_at_start = int(state.get("timesteps", 0))
-        with self.path.open("w", newline="") as file:
-            writer = csv.writer(file)
-            writer.writerow(EVALUATION_FIELDS)
-            writer.writerows([record[key] for key in EVALUATION_FIELDS] for record in self.records)
-
-    def state(self) -> dict[str, Any]:
-        """The recorder's state (JSON values), to continue from at a checkpoint."""
-        return {
-            "episodes": self.episodes, "records": self.records, "next": self._next, "elapsed": self.elapsed(),
-            "timesteps": int(self.num_timesteps),
-        }  # fmt: skip
-
-    def elapsed(self) -> float:
-        return self._elapsed_before + time.time() - self._start
-
-    def _on_training_start(self) -> None:
-        if not self.records:
-            self._evaluate()
-
-    def _on_step(self) -> bool:
-        self.episodes += int(np.sum(self.locals["dones"]))
-        if self.num_timesteps >= self._next:
-            self._evaluate()
-        return True
-
-    def final_evaluation(self) -> None:
-        """The evaluation at the end of training, unless the last one was at these env steps."""
-        if not self.records or self.records[-1]["timesteps"] != self.num_timesteps:
-            self._evaluate()
-
-    def _evaluate(self) -> None:
-        self.eval_env.seed(self.eval_seed)
-        mean, std = evaluate_policy(
-            self.model, self.eval_env, n_eval_episodes=self.eval_episodes, deterministic=True, warn=False
-        )
-        record = {
-            "timesteps": self.num_timesteps,
-            "episodes": self.episodes,
-            "mean_return": float(mean),
-            "std_return": float(std),
-            "eval_episodes": self.eval_episodes,
-            "wall_time_s": round(self.elapsed(), 3),
-        }
-        self.records.append(record)
-        with self.path.open("a", newline="") as file:
-            csv.writer(file).writerow([record[key] for key in EVALUATION_FIELDS])
-        self.logger.record("eval/mean_reward", float(mean))
-        self.logger.dump(self.num_timesteps)
-        self._next = (self.num_timesteps // self.eval_freq + 1) * self.eval_freq
-        self._write_progress(record)
-
-    def _write_progress(self, record: dict[str, float]) -> None:
-        """``progress.json`` beside the CSV: how far the run is, how fast it goes, its latest return, time left."""
-        seconds = time.time() - self._start
-        rate = (self.num_timesteps - self._steps_at_start) / seconds if seconds > 0 else 0.0
-        left = max(self.budget - self.num_timesteps, 0)
-        progress = {
-            "timesteps": int(self.num_timesteps),
-            "budget": int(self.budget),
-            "steps_per_second": round(rate, 1),
-            "latest_eval_return": record["mean_return"],
-            "eta_seconds": round(left / rate) if rate > 0 else None,
-            "updated": time.strftime("%Y-%m-%dT%H:%M:%S"),
-        }
-        _write_atomic(self.path.with_name("progress.json"), json.dumps(progress, indent=2))
-
-
-class ProgressReporter(BaseCallback):
-    """
-    Hands the env steps done so far to ``report`` (as increments), about every hundredth of the budget, with the
-    latest evaluation return of ``recorder`` (None before the first).
-    """
-
-    def __init__(
-        self, report: Callable[[int, float | None], None], every: int, recorder: EvaluationRecorder | None = None
-    ) -> None:
-        super().__init__()
-        self.report = report
-        self.recorder = recorder
-        self.every = max(1, every)
-        self._reported = 0
-
-    def _on_step(self) -> bool:
-        if self.num_timesteps - self._reported >= self.every:
-            self.report(self.num_timesteps - self._reported, self._latest())
-            self._reported = self.num_timesteps
-        return True
-
-    def _on_training_end(self) -> None:
-        if self.num_timesteps > self._reported:
-            self.report(self.num_timesteps - self._reported, self._latest())
-            self._reported = self.num_timesteps
-
-    def _latest(self) -> float | None:
-        records = self.recorder.records if self.recorder is not None else []
-        return records[-1]["mean_return"] if records else None
 
 
 def package_versions() -> dict[str, str]:
@@ -437,7 +184,7 @@ def run_one(spec: RunSpec, report: Callable[[int, float | None], None] | None = 
         "best_mean_return": max(returns),
         "wall_time_s": round(wall_time, 2),
     }
-    _write_atomic(spec.path / "done.json", json.dumps(summary, indent=2))
+    write_atomic(spec.path / "done.json", json.dumps(summary, indent=2))
     remove_checkpoints(spec.path)
     return summary
 
@@ -447,50 +194,6 @@ def _read_pickle(path: pathlib.Path) -> Any:
 
     with path.open("rb") as file:
         return cloudpickle.load(file)
-
-
-def _write_atomic(path: pathlib.Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
-# ---------------------------------------------------------------------------------------------- results files
-
-
-def finished_runs(output: str | pathlib.Path) -> list[pathlib.Path]:
-    """Folders of the finished runs under ``output``, sorted."""
-    return sorted(path.parent for path in pathlib.Path(output).glob("*/*/*/seed_*/done.json"))
-
-
-def collect_results(output: str | pathlib.Path) -> tuple[pathlib.Path, pathlib.Path]:
-    """
-    Rebuild ``output/results.csv`` (every evaluation of every finished run) and ``output/summary.csv`` (one row
-    per finished run) from the run folders.
-
-    :return: the two paths
-    """
-    output = pathlib.Path(output)
-    rows, summaries = [], []
-    for run_dir in finished_runs(output):
-        summary = json.loads((run_dir / "done.json").read_text())
-        summaries.append(summary)
-        with (run_dir / "evaluations.csv").open(newline="") as file:
-            for row in csv.DictReader(file):
-                rows.append({**{key: summary[key] for key in ("algo", "env", "method", "seed")}, **row})
-    results, summary_path = output / "results.csv", output / "summary.csv"
-    _write_csv(results, RESULT_FIELDS, rows)
-    _write_csv(summary_path, SUMMARY_FIELDS, summaries)
-    return results, summary_path
-
-
-def _write_csv(path: pathlib.Path, fields: Sequence[str], rows: list[dict[str, Any]]) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    with tmp.open("w", newline="") as file:
-        writer = csv.DictWriter(file, fieldnames=fields, extrasaction="ignore")
-        writer.writeheader()
-        writer.writerows(rows)
-    os.replace(tmp, path)
 
 
 # ---------------------------------------------------------------------------------------------- many runs
@@ -517,8 +220,7 @@ _progress: Any = None  # in a worker process: the queue its runs report env step
 
 def _init_worker(parent: int, threads: int, progress: Any) -> None:
     global _progress
-    exit_with_parent(parent)
-    th.set_num_threads(threads)
+    start_worker(parent, threads)
     _progress = progress
 
 
@@ -666,83 +368,3 @@ def _drain(progress: Any, bar: Any, specs: Sequence[RunSpec]) -> None:
         except queue.Empty:
             return
         _progress_report(bar, specs[index].name)(steps, latest)
-
-
-def plan_runs(
-    algo: str,
-    env_ids: Sequence[str],
-    methods: dict[str, Sequence[str]],
-    seeds: Sequence[int],
-    output: str | pathlib.Path,
-    conf_file: str | pathlib.Path | None = None,
-    timesteps: int | None = None,
-    eval_freq: int | None = None,
-    eval_episodes: int = 10,
-    n_envs: int | None = None,
-    hyperparams: dict[str, Any] | None = None,
-    **options: Any,
-) -> list[RunSpec]:
-    """
-    The runs of a comparison, every method of every env with every seed, from a config's entries.
-
-    :param algo: ``"maddpg"`` or ``"dop"``
-    :param env_ids: registered env ids, each an entry of the config
-    :param methods: the method names to run in each env, by env id
-    :param seeds: the seeds
-    :param output: the output folder (runs go to ``output/<algo>/<env>/<method>/seed_<k>``)
-    :param conf_file: the rl-zoo config (default: the repository's ``zoo_configs/<algo>.yml``)
-    :param timesteps: budget in env steps (default: the entry's ``n_timesteps``)
-    :param eval_freq: env steps between evaluations (default: a fiftieth of the budget)
-    :param eval_episodes: episodes per evaluation
-    :param n_envs: env copies (default: the entry's ``n_envs``, else 1)
-    :param hyperparams: constructor arguments replacing the entry's (``policy_kwargs`` may be a string, as in configs)
-    :param options: other :class:`RunSpec` fields (``tensorboard``, ``save_model``, ``log_freq``, ``device``)
-    """
-    from sb3_adama.experiments.config import default_config, evaluate_kwargs_string, load_entry, split_entry
-
-    conf_file = conf_file or default_config(algo)
-    specs = []
-    for env_id in env_ids:
-        entry = split_entry(load_entry(conf_file, env_id))
-        model_kwargs = dict(entry.model_kwargs)
-        for key, value in (hyperparams or {}).items():
-            if key in ("n_timesteps", "n_envs", "env_kwargs"):
-                raise ValueError(f"Set {key} with its own option (--timesteps, --n-envs), not --hyperparams.")
-            if key.endswith("_kwargs") and isinstance(value, str):
-                value = evaluate_kwargs_string(value, key)
-            model_kwargs[key] = value
-        n_agents = _count_agents(env_id, entry.env_kwargs)
-        budget = int(timesteps or entry.n_timesteps)
-        frequency = int(eval_freq or max(1, budget // 50))
-        if budget < 1 or frequency < 1 or eval_episodes < 1:
-            raise ValueError("timesteps, eval_freq and eval_episodes must be >= 1.")
-        for method in methods[env_id]:
-            method_kwargs = get_method(method).model_kwargs(model_kwargs, n_agents)
-            for seed in seeds:
-                directory = pathlib.Path(output) / algo / env_tag(env_id) / method / f"seed_{seed}"
-                specs.append(
-                    RunSpec(
-                        algo=algo,
-                        env_id=env_id,
-                        method=method,
-                        seed=int(seed),
-                        directory=str(directory),
-                        timesteps=budget,
-                        eval_freq=frequency,
-                        eval_episodes=int(eval_episodes),
-                        n_envs=int(n_envs or entry.n_envs),
-                        env_kwargs=entry.env_kwargs,
-                        model_kwargs=method_kwargs,
-                        **options,
-                    )
-                )
-    return specs
-
-
-def _count_agents(env_id: str, env_kwargs: dict[str, Any]) -> int:
-    """The env's number of agents (one copy built and closed)."""
-    env = make_env(env_id, 1, None, dict(env_kwargs))
-    try:
-        return len(env.get_attr("agent_layout")[0]["agents"])
-    finally:
-        env.close()

@@ -1,0 +1,206 @@
+"""
+What a run records: its evaluations (:class:`EvaluationRecorder`, ``evaluations.csv`` and ``progress.json``), its
+progress for a progress bar (:class:`ProgressReporter`), and the results files of a comparison rebuilt from the
+finished runs (:func:`collect_results`: ``results.csv`` and ``summary.csv``).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import pathlib
+import time
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.evaluation import evaluate_policy
+from stable_baselines3.common.vec_env import VecEnv
+
+EVALUATION_FIELDS = ("timesteps", "episodes", "mean_return", "std_return", "eval_episodes", "wall_time_s")
+RESULT_FIELDS = ("algo", "env", "method", "seed", *EVALUATION_FIELDS)
+SUMMARY_FIELDS = (
+    "algo", "env", "method", "seed", "timesteps", "episodes", "n_updates", "final_mean_return", "final_std_return",
+    "best_mean_return", "wall_time_s",
+)  # fmt: skip
+
+
+class EvaluationRecorder(BaseCallback):
+    """
+    Deterministic evaluation before training, every ``eval_freq`` env steps and at the end: the mean and std of
+    the team return over ``eval_episodes`` episodes (SB3's ``evaluate_policy``), from the same initial states each
+    time; appended to a CSV file and logged as ``eval/mean_reward`` (x: env steps).
+
+    :param eval_env: the evaluation env
+    :param eval_freq: env steps between evaluations
+    :param eval_episodes: episodes per evaluation
+    :param path: the CSV file (created with a header)
+    :param eval_seed: the evaluation env is re-seeded with it before every evaluation
+    :param budget: the run's env steps in all (for the time-left estimate of ``progress.json``)
+    :param state: what :meth:`state` returned at a checkpoint, to continue from (the CSV is rewritten from it)
+    """
+
+    def __init__(
+        self,
+        eval_env: VecEnv,
+        eval_freq: int,
+        eval_episodes: int,
+        path: pathlib.Path,
+        eval_seed: int,
+        budget: int = 0,
+        state: dict[str, Any] | None = None,
+    ) -> None:
+        super().__init__()
+        self.eval_env = eval_env
+        self.eval_freq = eval_freq
+        self.eval_episodes = eval_episodes
+        self.path = path
+        self.eval_seed = eval_seed
+        self.budget = budget
+        state = state or {}
+        self.episodes = int(state.get("episodes", 0))
+        self.records: list[dict[str, float]] = list(state.get("records", []))
+        self._next = int(state.get("next", 0))
+        # Wall time counts the time trained before an interruption, not the time stopped.
+        self._elapsed_before = float(state.get("elapsed", 0.0))
+        self._start = time.time()
+        self._steps_at_start = int(state.get("timesteps", 0))
+        with self.path.open("w", newline="") as file:
+            writer = csv.writer(file)
+            writer.writerow(EVALUATION_FIELDS)
+            writer.writerows([record[key] for key in EVALUATION_FIELDS] for record in self.records)
+
+    def state(self) -> dict[str, Any]:
+        """The recorder's state (JSON values), to continue from at a checkpoint."""
+        return {
+            "episodes": self.episodes, "records": self.records, "next": self._next, "elapsed": self.elapsed(),
+            "timesteps": int(self.num_timesteps),
+        }  # fmt: skip
+
+    def elapsed(self) -> float:
+        return self._elapsed_before + time.time() - self._start
+
+    def _on_training_start(self) -> None:
+        if not self.records:
+            self._evaluate()
+
+    def _on_step(self) -> bool:
+        self.episodes += int(np.sum(self.locals["dones"]))
+        if self.num_timesteps >= self._next:
+            self._evaluate()
+        return True
+
+    def final_evaluation(self) -> None:
+        """The evaluation at the end of training, unless the last one was at these env steps."""
+        if not self.records or self.records[-1]["timesteps"] != self.num_timesteps:
+            self._evaluate()
+
+    def _evaluate(self) -> None:
+        self.eval_env.seed(self.eval_seed)
+        mean, std = evaluate_policy(
+            self.model, self.eval_env, n_eval_episodes=self.eval_episodes, deterministic=True, warn=False
+        )
+        record = {
+            "timesteps": self.num_timesteps,
+            "episodes": self.episodes,
+            "mean_return": float(mean),
+            "std_return": float(std),
+            "eval_episodes": self.eval_episodes,
+            "wall_time_s": round(self.elapsed(), 3),
+        }
+        self.records.append(record)
+        with self.path.open("a", newline="") as file:
+            csv.writer(file).writerow([record[key] for key in EVALUATION_FIELDS])
+        self.logger.record("eval/mean_reward", float(mean))
+        self.logger.dump(self.num_timesteps)
+        self._next = (self.num_timesteps // self.eval_freq + 1) * self.eval_freq
+        self._write_progress(record)
+
+    def _write_progress(self, record: dict[str, float]) -> None:
+        """``progress.json`` beside the CSV: how far the run is, how fast it goes, its latest return, time left."""
+        seconds = time.time() - self._start
+        rate = (self.num_timesteps - self._steps_at_start) / seconds if seconds > 0 else 0.0
+        left = max(self.budget - self.num_timesteps, 0)
+        progress = {
+            "timesteps": int(self.num_timesteps),
+            "budget": int(self.budget),
+            "steps_per_second": round(rate, 1),
+            "latest_eval_return": record["mean_return"],
+            "eta_seconds": round(left / rate) if rate > 0 else None,
+            "updated": time.strftime("%Y-%m-%dT%H:%M:%S"),
+        }
+        write_atomic(self.path.with_name("progress.json"), json.dumps(progress, indent=2))
+
+
+class ProgressReporter(BaseCallback):
+    """
+    Hands the env steps done so far to ``report`` (as increments), about every hundredth of the budget, with the
+    latest evaluation return of ``recorder`` (None before the first).
+    """
+
+    def __init__(
+        self, report: Callable[[int, float | None], None], every: int, recorder: EvaluationRecorder | None = None
+    ) -> None:
+        super().__init__()
+        self.report = report
+        self.recorder = recorder
+        self.every = max(1, every)
+        self._reported = 0
+
+    def _on_step(self) -> bool:
+        if self.num_timesteps - self._reported >= self.every:
+            self.report(self.num_timesteps - self._reported, self._latest())
+            self._reported = self.num_timesteps
+        return True
+
+    def _on_training_end(self) -> None:
+        if self.num_timesteps > self._reported:
+            self.report(self.num_timesteps - self._reported, self._latest())
+            self._reported = self.num_timesteps
+
+    def _latest(self) -> float | None:
+        records = self.recorder.records if self.recorder is not None else []
+        return records[-1]["mean_return"] if records else None
+
+
+def write_atomic(path: pathlib.Path, text: str) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def finished_runs(output: str | pathlib.Path) -> list[pathlib.Path]:
+    """Folders of the finished runs under ``output``, sorted."""
+    return sorted(path.parent for path in pathlib.Path(output).glob("*/*/*/seed_*/done.json"))
+
+
+def collect_results(output: str | pathlib.Path) -> tuple[pathlib.Path, pathlib.Path]:
+    """
+    Rebuild ``output/results.csv`` (every evaluation of every finished run) and ``output/summary.csv`` (one row
+    per finished run) from the run folders.
+
+    :return: the two paths
+    """
+    output = pathlib.Path(output)
+    rows, summaries = [], []
+    for run_dir in finished_runs(output):
+        summary = json.loads((run_dir / "done.json").read_text())
+        summaries.append(summary)
+        with (run_dir / "evaluations.csv").open(newline="") as file:
+            for row in csv.DictReader(file):
+                rows.append({**{key: summary[key] for key in ("algo", "env", "method", "seed")}, **row})
+    results, summary_path = output / "results.csv", output / "summary.csv"
+    _write_csv(results, RESULT_FIELDS, rows)
+    _write_csv(summary_path, SUMMARY_FIELDS, summaries)
+    return results, summary_path
+
+
+def _write_csv(path: pathlib.Path, fields: Sequence[str], rows: list[dict[str, Any]]) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    with tmp.open("w", newline="") as file:
+        writer = csv.DictWriter(file, fieldnames=fields, extrasaction="ignore")
+        writer.writeheader()
+        writer.writerows(rows)
+    os.replace(tmp, path)
