@@ -237,6 +237,13 @@ collect)
         $PY docs/results/speed.py "$OUT/mujoco" --x timesteps --at 0,60000,120000,180000,240000 > "$TAB/mujoco_speed.md"
         $PY docs/results/contributions.py "$OUT/mujoco" --epsilon 0.05 > "$TAB/mujoco_contributions.md"
     fi
+    # Issue 15: the balances without m, grid-tuned Adam, the budget sweep.
+    [ -f "$OUT/balance/summary.csv" ] && table "$OUT/balance" > "$TAB/balance.md"
+    for grid in "$OUT"/adam_grid/*-adam_fixed-grid; do
+        [ -f "$grid/trials.csv" ] && table --grid "$grid" > "$TAB/adam_grid_$(basename "$grid" -adam_fixed-grid | sed 's/^maddpg-//').md"
+    done
+    [ -f "$OUT/adam_tuned/summary.csv" ] && table "$OUT/adam_tuned" > "$TAB/adam_tuned.md"
+    [ -d "$OUT/lsweep" ] && $PY docs/results/robustness.py "$OUT/lsweep" --figures "$FIG/lsweep" > "$TAB/lsweep.md"
     $PY docs/results/fill_results.py
     ;;
 save)
