@@ -63,17 +63,11 @@ def _require_zoo() -> None:
 
 
 def algorithms() -> dict[str, type]:
-    """The algorithms to add to rl-zoo: ``maddpg``, and ``dop`` where it can be imported."""
+    """The algorithms to add to rl-zoo: ``maddpg`` and ``dop``."""
+    from sb3_adama.dop import DOP
     from sb3_adama.maddpg import MADDPG
 
-    out: dict[str, type] = {"maddpg": MADDPG}
-    try:
-        from sb3_adama.dop import DOP
-    except ImportError:
-        pass
-    else:
-        out["dop"] = DOP
-    return out
+    return {"maddpg": MADDPG, "dop": DOP}
 
 
 def register() -> None:

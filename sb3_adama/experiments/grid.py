@@ -328,9 +328,8 @@ def work(search: GridSearch, progress_bar: bool = True) -> GridStatus:
         bar.close()
     if not status.finished and status.n_running and not heartbeat:
         print(
-            f"{status.n_running} trial(s) still running: a journal storage has no heartbeat, so a trial of a worker "
-            "that "
-            "died stays running. Once no worker is alive, rerun with --requeue-running to train them again.",
+            f"{status.n_running} trial(s) still running: a journal storage has no heartbeat, so the trial of a "
+            "worker that died stays running. Once no worker is alive, rerun with --requeue-running to train it again.",
             file=sys.stderr,
         )
     return status
