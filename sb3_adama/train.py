@@ -3,6 +3,7 @@
 import argparse
 import json
 import pathlib
+import shutil
 import sys
 from typing import Any
 
@@ -42,6 +43,14 @@ def episode_returns(env_id: str, env_kwargs: dict[str, Any], episodes: int, seed
     return np.asarray(returns)
 
 
+def _tensorboard() -> str:
+    """How to start tensorboard from here: by name if it is on PATH, else the one beside this Python (a venv's)."""
+    if shutil.which("tensorboard"):
+        return "tensorboard"
+    beside = pathlib.Path(sys.executable).with_name("tensorboard")
+    return str(beside) if beside.exists() else "tensorboard"
+
+
 def report_against_random(model: Any, args: argparse.Namespace, env_kwargs: dict[str, Any]) -> str:
     """The trained policy's mean return next to random actions' on the same episodes, and where the curves are."""
     low, high = model.action_space.low, model.action_space.high
@@ -60,7 +69,7 @@ def report_against_random(model: Any, args: argparse.Namespace, env_kwargs: dict
     return (
         f"Mean return over {args.eval_episodes} evaluation episodes (± standard error): trained policy "
         f"{summary(trained)}, random actions {summary(random)} on the same episodes: the policy is {verdict} "
-        f"random.\nLearning curves and learning rates: tensorboard --logdir {pathlib.Path(args.output) / 'tb'}"
+        f"random.\nLearning curves and learning rates: {_tensorboard()} --logdir {pathlib.Path(args.output) / 'tb'}"
     )
 
 
