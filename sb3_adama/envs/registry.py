@@ -210,8 +210,14 @@ def make_joint_env(env_id: str, **kwargs: Any) -> gym.Env:
     env_id = resolve_env_id(env_id)
     if env_id in gym.registry:
         return gym.make(env_id, **kwargs)
+    return _wrapped_parallel_env(env_id, kwargs)
+
+
+def _wrapped_parallel_env(env_id: str, kwargs: dict[str, Any]) -> gym.Env:
+    """``JointActionWrapper`` around a PettingZoo env: the wrapper's arguments to it, the others to the env."""
     from sb3_adama.envs.wrappers import JointActionWrapper
 
+    kwargs = dict(kwargs)
     wrapper_kwargs = {key: kwargs.pop(key) for key in WRAPPER_KWARGS if key in kwargs}
     return JointActionWrapper(parallel_env_creator(env_id)(**kwargs), **wrapper_kwargs)
 
@@ -270,10 +276,7 @@ class _JointEnvEntryPoint:
         self.env_id = env_id
 
     def __call__(self, **kwargs: Any) -> gym.Env:
-        from sb3_adama.envs.wrappers import JointActionWrapper
-
-        wrapper_kwargs = {key: kwargs.pop(key) for key in WRAPPER_KWARGS if key in kwargs}
-        return JointActionWrapper(parallel_env_creator(self.env_id)(**kwargs), **wrapper_kwargs)
+        return _wrapped_parallel_env(self.env_id, kwargs)
 
 
 def env_tag(env_id: str) -> str:
