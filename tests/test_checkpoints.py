@@ -22,6 +22,7 @@ from sb3_adama.experiments.runner import plan_runs, run_one
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 CONF = ROOT / "docs" / "results" / "study_maddpg.yml"
+CHECKPOINT_FREQ = 400
 HYPERPARAMS = {"learning_starts": 200, "batch_size": 64, "exploration_episodes": 50, "buffer_size": 20_000}
 
 
@@ -68,13 +69,22 @@ def straight(request, tmp_path_factory):
     return env, spec
 
 
+def checkpoint_steps(state_file: pathlib.Path) -> int:
+    """The env steps of the run's latest checkpoint (0 while there is none, or while it is being replaced)."""
+    try:
+        return int(json.loads(state_file.read_text())["num_timesteps"])
+    except (OSError, ValueError, KeyError):
+        return 0
+
+
 def command(env: str, output: pathlib.Path) -> list[str]:
     options = budget(env)
     return [
         sys.executable, "-m", "sb3_adama.experiments", "run", "--env", env, "--conf-file", str(CONF),
         "--methods", "adama_adam", "--first-seed", "1", "--seeds", "1", "--timesteps", str(options["timesteps"]),
-        "--n-envs", str(options["n_envs"]), "--eval-freq", "300", "--eval-episodes", "2", "--checkpoint-freq", "400",
-        "--output", str(output), "--workers", "1", "--no-progress-bar", "--hyperparams",
+        "--n-envs", str(options["n_envs"]), "--eval-freq", "300", "--eval-episodes", "2",
+        "--checkpoint-freq", str(CHECKPOINT_FREQ), "--output", str(output),
+        "--workers", "1", "--no-progress-bar", "--hyperparams",
         *[f"{key}={value}" for key, value in HYPERPARAMS.items()],
     ]  # fmt: skip
 
@@ -86,19 +96,26 @@ def test_a_run_stopped_at_a_random_point_and_continued_equals_the_straight_run(s
     env_vars = dict(os.environ, PYTHONUNBUFFERED="1", OMP_NUM_THREADS="1")
     process = subprocess.Popen(command(env, tmp_path), stderr=subprocess.PIPE, text=True, env=env_vars)
     run_dir = next(iter([reference.path])).relative_to(reference.path.parents[3])
-    checkpoint = tmp_path / run_dir / "checkpoint" / "state.json"
+    state_file = tmp_path / run_dir / "checkpoint" / "state.json"
     deadline = time.time() + 120
-    while not checkpoint.is_file():
-        assert process.poll() is None and time.time() < deadline, process.stderr.read()
-        time.sleep(0.02)
-    time.sleep(random.Random(stop).uniform(0.0, 1.0))  # somewhere after the first checkpoint
+
+    def wait_for_checkpoint(steps: int) -> float:
+        while checkpoint_steps(state_file) < steps:
+            assert process.poll() is None and time.time() < deadline, process.stderr.read()
+            time.sleep(0.005)
+        return time.time()
+
+    # Somewhere between the second checkpoint and the third (or the end): the time between the first two says
+    # how fast this machine trains, so the stop lands before the end however fast or loaded it is.
+    first, second = wait_for_checkpoint(CHECKPOINT_FREQ), wait_for_checkpoint(2 * CHECKPOINT_FREQ)
+    time.sleep(random.Random(stop).uniform(0.0, 0.5) * (second - first))
     process.send_signal(stop)
     process.wait(timeout=60)
     assert not (tmp_path / run_dir / "done.json").is_file(), "the run finished before it was stopped"
     resumed = subprocess.run(command(env, tmp_path), capture_output=True, text=True, env=env_vars, timeout=180)
     assert resumed.returncode == 0, resumed.stderr
     assert "continuing from" in resumed.stderr and f"of {budget(env)['timesteps']:,} steps" in resumed.stderr
-    assert_same(spec_for(env, tmp_path, checkpoint_freq=400), reference)
+    assert_same(spec_for(env, tmp_path, checkpoint_freq=CHECKPOINT_FREQ), reference)
 
 
 class StopAfter:
@@ -114,7 +131,7 @@ class StopAfter:
 
 
 def interrupted(env: str, output: pathlib.Path, steps: int):
-    spec = spec_for(env, output, checkpoint_freq=400)
+    spec = spec_for(env, output, checkpoint_freq=CHECKPOINT_FREQ)
     with pytest.raises(KeyboardInterrupt):
         run_one(spec, report=StopAfter(steps))
     return spec
@@ -122,7 +139,7 @@ def interrupted(env: str, output: pathlib.Path, steps: int):
 
 def test_checkpointing_changes_no_result(straight, tmp_path):
     env, reference = straight
-    spec = spec_for(env, tmp_path, checkpoint_freq=400)
+    spec = spec_for(env, tmp_path, checkpoint_freq=CHECKPOINT_FREQ)
     run_one(spec)
     assert_same(spec, reference)
 
@@ -156,11 +173,12 @@ def test_partial_and_other_format_checkpoints_are_passed_over_and_the_run_starts
 
 
 def test_a_checkpoint_of_other_settings_is_not_used_and_finished_runs_are_untouched(tmp_path, capsys):
-    finished = spec_for("gt", tmp_path / "a", checkpoint_freq=400)
+    finished = spec_for("gt", tmp_path / "a", checkpoint_freq=CHECKPOINT_FREQ)
     run_one(finished)
     done_before = (finished.path / "done.json").stat().st_mtime_ns
     spec = interrupted("gt", tmp_path / "b", steps=1800)
-    other = spec_for("gt", tmp_path / "b", checkpoint_freq=400, hyperparams={**HYPERPARAMS, "batch_size": 32})
+    smaller_batches = {**HYPERPARAMS, "batch_size": 32}
+    other = spec_for("gt", tmp_path / "b", checkpoint_freq=CHECKPOINT_FREQ, hyperparams=smaller_batches)
     assert other.path == spec.path
     run_one(other)
     err = capsys.readouterr().err
