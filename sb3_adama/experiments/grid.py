@@ -14,13 +14,12 @@ Each worker exits when every pair has a finished trial.
 
 from __future__ import annotations
 
+import concurrent.futures
 import dataclasses
 import importlib.util
 import itertools
 import json
 import math
-import multiprocessing
-import os
 import pathlib
 import sys
 import time
@@ -30,8 +29,8 @@ from typing import Any
 
 from sb3_adama.common.utils import optional_import
 from sb3_adama.experiments.config import env_tag
-from sb3_adama.experiments.processes import sigterm_as_interrupt, start_worker
-from sb3_adama.experiments.runner import available_cores, run_one
+from sb3_adama.experiments.processes import available_cores, sigterm_as_interrupt, worker_pool
+from sb3_adama.experiments.runner import run_one
 from sb3_adama.experiments.spec import RunSpec, jsonable
 
 PARAMS = ("critic_lr", "actor_lr_norm")
@@ -348,8 +347,7 @@ def requeue_running(search: GridSearch) -> int:
     return count
 
 
-def _work_quietly(search: GridSearch, threads: int, parent: int) -> None:
-    start_worker(parent, threads)
+def _work_quietly(search: GridSearch) -> None:
     work(search, progress_bar=False)
 
 
@@ -367,29 +365,22 @@ def run_grid(search: GridSearch, workers: int = 1, progress_bar: bool = True) ->
         return work(search, progress_bar)
     from tqdm import tqdm
 
-    context = multiprocessing.get_context("spawn")
-    threads = max(1, available_cores() // workers)
-    processes = [context.Process(target=_work_quietly, args=(search, threads, os.getpid())) for _ in range(workers)]
-    for process in processes:
-        process.start()
     study = open_study(search, heartbeat=False)
     bar = tqdm(total=len(search.points), unit="pair", desc=search.study_name, disable=not progress_bar, file=sys.stderr)
+    threads = max(1, available_cores() // workers)
     try:
-        with sigterm_as_interrupt():  # `kill <pid>` stops the workers too, as Ctrl-C does
-            while any(process.is_alive() for process in processes):
-                time.sleep(2.0)
+        # `kill <pid>` stops the workers too, as Ctrl-C does.
+        with sigterm_as_interrupt(), worker_pool(workers, threads) as pool:
+            futures = [pool.submit(_work_quietly, search) for _ in range(workers)]
+            while not all(future.done() for future in futures):
+                concurrent.futures.wait(futures, timeout=2.0)
                 bar.update(len(grid_status(study, search.points).complete) - bar.n)
-    except KeyboardInterrupt:
-        for process in processes:
-            process.terminate()
-        raise
     finally:
-        for process in processes:
-            process.join()
         bar.close()
-    failed = [process.exitcode for process in processes if process.exitcode != 0]
-    if failed:
-        raise RuntimeError(f"{len(failed)} grid worker(s) exited with codes {failed}; rerun the command to resume.")
+    errors = [future.exception() for future in futures if future.exception() is not None]
+    if errors:
+        reasons = "; ".join(f"{type(error).__name__}: {error}" for error in errors)
+        raise RuntimeError(f"{len(errors)} grid worker(s) failed ({reasons}); rerun the command to resume.")
     return grid_status(study, search.points)
 
 

@@ -28,8 +28,6 @@ from __future__ import annotations
 
 import concurrent.futures
 import json
-import multiprocessing
-import os
 import pathlib
 import queue
 import shutil
@@ -51,7 +49,12 @@ from sb3_adama.experiments.checkpoints import (
     write_checkpoint,
 )
 from sb3_adama.experiments.config import algorithm_class
-from sb3_adama.experiments.processes import sigterm_as_interrupt, start_worker
+from sb3_adama.experiments.processes import (  # noqa: F401  (available_cores is also imported from here)
+    SPAWN,
+    available_cores,
+    sigterm_as_interrupt,
+    worker_pool,
+)
 from sb3_adama.experiments.recording import (  # noqa: F401  (the results files' fields, also imported from here)
     EVALUATION_FIELDS,
     RESULT_FIELDS,
@@ -199,28 +202,11 @@ def _read_pickle(path: pathlib.Path) -> Any:
 # ---------------------------------------------------------------------------------------------- many runs
 
 
-def available_cores() -> int:
-    """
-    The cores the runs may use: those of this process's affinity, or fewer where ``OMP_NUM_THREADS`` says so (a
-    run started beside other work, e.g. ``OMP_NUM_THREADS=1`` next to another training, must not spread its torch
-    threads over cores that are busy: OpenMP's threads then spin against each other and training slows many times).
-    """
-    try:
-        cores = len(os.sched_getaffinity(0))
-    except AttributeError:
-        cores = os.cpu_count() or 1
-    requested = os.environ.get("OMP_NUM_THREADS", "")
-    if requested.isdigit() and int(requested) > 0:
-        cores = min(cores, int(requested))
-    return cores
-
-
 _progress: Any = None  # in a worker process: the queue its runs report env steps to
 
 
-def _init_worker(parent: int, threads: int, progress: Any) -> None:
+def _init_worker(progress: Any) -> None:
     global _progress
-    start_worker(parent, threads)
     _progress = progress
 
 
@@ -314,40 +300,19 @@ def _run_in_pool(
     finished: Callable[[int, dict[str, Any]], None],
     failures: list[tuple[RunSpec, BaseException]],
 ) -> None:
-    # Each worker's BLAS and OpenMP get `threads` threads too (spawned processes inherit the environment).
-    for variable in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
-        os.environ.setdefault(variable, str(threads))
-    context = multiprocessing.get_context("spawn")
-    progress = context.Queue()
-    with concurrent.futures.ProcessPoolExecutor(
-        max_workers=workers, mp_context=context, initializer=_init_worker, initargs=(os.getpid(), threads, progress)
-    ) as pool:
+    progress = SPAWN.Queue()
+    with worker_pool(workers, threads, _init_worker, (progress,)) as pool:
         futures = {pool.submit(_run_in_worker, spec, index): index for index, spec in pending}
-        try:
-            while futures:
-                done, _ = concurrent.futures.wait(futures, timeout=0.5, return_when="FIRST_COMPLETED")
-                _drain(progress, bar, specs)
-                for future in done:
-                    index = futures.pop(future)
-                    try:
-                        finished(index, future.result())
-                    except Exception as error:  # noqa: BLE001
-                        failures.append((specs[index], error))
+        while futures:
+            done, _ = concurrent.futures.wait(futures, timeout=0.5, return_when="FIRST_COMPLETED")
             _drain(progress, bar, specs)
-        except BaseException:
-            # Interrupted (Ctrl-C, SIGTERM): the workers' runs are stopped, not waited for.
-            for future in futures:
-                future.cancel()
-            _terminate_workers(pool)
-            raise
-
-
-def _terminate_workers(pool: concurrent.futures.ProcessPoolExecutor) -> None:
-    if hasattr(pool, "terminate_workers"):  # Python >= 3.14
-        pool.terminate_workers()
-        return
-    for process in list((pool._processes or {}).values()):
-        process.terminate()
+            for future in done:
+                index = futures.pop(future)
+                try:
+                    finished(index, future.result())
+                except Exception as error:  # noqa: BLE001
+                    failures.append((specs[index], error))
+        _drain(progress, bar, specs)
 
 
 def _progress_report(bar: Any, name: str) -> Callable[[int, float | None], None]:
