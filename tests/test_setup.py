@@ -92,3 +92,19 @@ def test_the_readmes_first_example_runs(tmp_path, monkeypatch):
     exec(compile(code, "README.md", "exec"), namespace)
     assert namespace["action"].shape == namespace["env"].action_space.shape
     assert (tmp_path / "maddpg_spread.zip").is_file() and any((tmp_path / "runs" / "spread").rglob("events.out.*"))
+
+
+def test_an_installed_package_holds_the_zoo_configs(tmp_path):
+    # A plain `pip install` (no checkout beside it): the configs come with the package, Table 2 is read from them.
+    import subprocess
+    import zipfile
+
+    build = subprocess.run(
+        [sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q", "-w", str(tmp_path),
+         str(ROOT)], capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert build.returncode == 0, build.stderr
+    (wheel,) = tmp_path.glob("sb3_adama-*.whl")
+    names = set(zipfile.ZipFile(wheel).namelist())
+    assert {"sb3_adama/zoo_configs/maddpg.yml", "sb3_adama/zoo_configs/dop.yml"} <= names
+    assert (ROOT / "zoo_configs").resolve() == ROOT / "sb3_adama" / "zoo_configs"  # the repository's path links there

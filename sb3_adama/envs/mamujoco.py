@@ -21,7 +21,7 @@ so ``import sb3_adama`` works without them, and the registered ids fail with an 
 from __future__ import annotations
 
 import copy
-import math
+import functools
 from typing import Any
 
 import gymnasium as gym
@@ -194,40 +194,48 @@ def register_mamujoco_envs() -> None:
 # ---------------------------------------------------------------------------------------------- the paper's settings
 
 
-def _table2_entry(learning_rate: float, m: float) -> dict[str, Any]:
-    return dict(
-        learning_rate=learning_rate,  # l, and the initial l_c and l_a_i
-        lr_controller="adama",
-        lr_controller_kwargs=dict(m=m, alpha=0.99, epsilon=0.05),
-        gamma=0.96,
-        batch_size=1024,
-        buffer_size=1_000_000,
-        tau=0.02,  # Polyak update ratio 0.98: target <- 0.98 target + 0.02 online, every update
-        target_update_interval=1,
-        exploration_initial_eps=1.0,
-        exploration_final_eps=0.05,
-        exploration_episodes=1000,
-        train_freq=(1, "episode"),
-        gradient_steps=1,
-        policy_kwargs=dict(net_arch=[64, 64], activation_fn=th.nn.ReLU, optimizer_class=th.optim.SGD),
-    )
+TABLE2_ALGOS = ("maddpg", "dop")
 
 
+@functools.lru_cache(maxsize=None)
+def _zoo_entry(algo: str, env_id: str) -> dict[str, Any]:
+    """A paper task's entry of ``zoo_configs/<algo>.yml`` as constructor arguments (``policy`` left out)."""
+    from sb3_adama.experiments.config import default_config, load_entry, split_entry
+
+    optional_import("yaml", "mujoco", "the paper's Table 2 (read from zoo_configs/)")
+    kwargs = split_entry(load_entry(default_config(algo), env_id)).model_kwargs
+    del kwargs["policy"]
+    return kwargs
+
+
+def _table2_entry(algo: str, env_id: str) -> dict[str, Any]:
+    from sb3_adama.experiments.config import controller_settings
+
+    kwargs = copy.deepcopy(_zoo_entry(algo, env_id))
+    adama = dict(controller_settings(kwargs, "adama"))
+    kwargs["learning_rate"] = adama.pop("l")  # l, and the initial l_c and l_a_i
+    kwargs["lr_controller_kwargs"] = adama  # m, alpha, epsilon
+    return kwargs
+
+
+@functools.lru_cache(maxsize=None)
 def _table2() -> dict[str, dict[str, dict[str, Any]]]:
-    halfcheetah, ant = PAPER_TASKS
-    return {
-        "maddpg": {halfcheetah: _table2_entry(1e-3, 100), ant: _table2_entry(1e-3, 50)},
-        "dop": {halfcheetah: _table2_entry(1e-4, 1000), ant: _table2_entry(1e-4, 100)},
-    }
+    return {algo: {env_id: _table2_entry(algo, env_id) for env_id in PAPER_TASKS} for algo in TABLE2_ALGOS}
 
 
-TABLE2: dict[str, dict[str, dict[str, Any]]] = _table2()
-"""
-The paper's Table 2 and Section 4.6 as constructor arguments, ``TABLE2[algo][env_id]`` with ``algo`` in
-``("maddpg", "dop")``: ``MADDPG("MlpPolicy", env_id, **TABLE2["maddpg"][env_id])`` is AdaMa on SGD. Use
-:func:`table2_kwargs` for the paper's SGD and RMSprop baselines. The paper gives neither ``learning_starts`` nor
-the RMSprop rates: ``learning_starts`` stays MADDPG's default and RMSprop gets SGD's rates.
-"""
+def __getattr__(name: str) -> Any:
+    """
+    ``TABLE2``: the paper's Table 2 and Section 4.6 as constructor arguments, ``TABLE2[algo][env_id]`` with ``algo``
+    in ``("maddpg", "dop")``: ``MADDPG("MlpPolicy", env_id, **TABLE2["maddpg"][env_id])`` is AdaMa on SGD. It is
+    read from the rl-zoo configs (``zoo_configs/maddpg.yml``, ``zoo_configs/dop.yml``: the one source) when first
+    asked for, so that importing this module needs no YAML reader. Use :func:`table2_kwargs` for the paper's SGD and
+    RMSprop baselines. The paper gives neither ``learning_starts`` nor the RMSprop rates: ``learning_starts`` is the
+    configs' (one batch), and RMSprop gets SGD's rates.
+    """
+    if name == "TABLE2":
+        return _table2()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 OPTIMIZERS = ("adama", "sgd", "rmsprop")
 
@@ -245,18 +253,19 @@ def table2_kwargs(algo: str, env_id: str, optimizer: str = "adama") -> dict[str,
     :param optimizer: ``"adama"``, ``"sgd"`` or ``"rmsprop"``
     :return: a fresh dict (safe to modify)
     """
-    if algo not in TABLE2:
-        raise ValueError(f"Table 2 covers the algorithms {sorted(TABLE2)}, got {algo!r}.")
-    if env_id not in TABLE2[algo]:
-        raise ValueError(f"Table 2 covers the envs {sorted(TABLE2[algo])}, got {env_id!r}.")
+    if algo not in TABLE2_ALGOS:
+        raise ValueError(f"Table 2 covers the algorithms {list(TABLE2_ALGOS)}, got {algo!r}.")
+    if env_id not in PAPER_TASKS:
+        raise ValueError(f"Table 2 covers the envs {sorted(PAPER_TASKS)}, got {env_id!r}.")
     if optimizer not in OPTIMIZERS:
         raise ValueError(f"optimizer must be one of {OPTIMIZERS}, got {optimizer!r}.")
-    kwargs = copy.deepcopy(TABLE2[algo][env_id])
+    kwargs = _table2_entry(algo, env_id)
     if optimizer == "adama":
         return kwargs
-    n_agents = int(PAPER_TASKS[env_id][1].split("x")[0])
-    rate = kwargs["learning_rate"]
+    from sb3_adama.experiments.config import controller_settings
+
     kwargs["lr_controller"] = "fixed"
-    kwargs["lr_controller_kwargs"] = dict(critic_lr=rate, actor_lr_norm=rate * math.sqrt(n_agents))
+    # Table 2's rates as they are, l_c = l_a_i = l: the configs' `fixed` settings (||l_a|| = l sqrt(N)).
+    kwargs["lr_controller_kwargs"] = dict(controller_settings(_zoo_entry(algo, env_id), "fixed"))
     kwargs["policy_kwargs"]["optimizer_class"] = th.optim.SGD if optimizer == "sgd" else th.optim.RMSprop
     return kwargs

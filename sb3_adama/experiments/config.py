@@ -26,8 +26,8 @@ from sb3_adama.common.utils import optional_import
 # Env names live in sb3_adama.envs.registry; imported here for the experiments' users of this module.
 from sb3_adama.envs.registry import env_label, env_sort_key, env_tag, is_mpe, resolve_env_id  # noqa: F401
 
-# The repository's zoo_configs/, beside the package in a source checkout (an editable install).
-CONFIG_DIR = pathlib.Path(__file__).resolve().parents[2] / "zoo_configs"
+# The rl-zoo configs, package data (the repository's zoo_configs/ links to them).
+CONFIG_DIR = pathlib.Path(__file__).resolve().parents[1] / "zoo_configs"
 ALGORITHMS = ("maddpg", "dop")
 # rl-zoo keys the experiment runner cannot honour (they wrap or normalise the env in ways it does not replicate).
 _UNSUPPORTED_KEYS = ("normalize", "env_wrapper", "vec_env_wrapper", "frame_stack", "monitor_kwargs", "noise_type")
