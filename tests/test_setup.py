@@ -96,12 +96,17 @@ def test_the_readmes_first_example_runs(tmp_path, monkeypatch):
 
 def test_an_installed_package_holds_the_zoo_configs(tmp_path):
     # A plain `pip install` (no checkout beside it): the configs come with the package, Table 2 is read from them.
+    import shutil
     import subprocess
     import zipfile
 
+    # Built from a copy, so that the build leaves nothing in the checkout.
+    source = tmp_path / "source"
+    shutil.copytree(ROOT, source, symlinks=True, ignore=shutil.ignore_patterns(
+        ".git", ".venv*", "runs", "build", "*.egg-info", "__pycache__", "docs", "benchmarks", "notebooks"))
     build = subprocess.run(
         [sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q", "-w", str(tmp_path),
-         str(ROOT)], capture_output=True, text=True, timeout=300,
+         str(source)], capture_output=True, text=True, timeout=300,
     )  # fmt: skip
     assert build.returncode == 0, build.stderr
     (wheel,) = tmp_path.glob("sb3_adama-*.whl")
