@@ -504,6 +504,29 @@ def settings_by_alias(lr_controller_kwargs: dict[str, Any] | None) -> dict[str, 
     return {alias: dict(settings or {}) for alias, settings in kwargs.items()}
 
 
+def settings_for(lr_controller_kwargs: dict[str, Any] | None, alias: str, owner: str) -> dict[str, Any]:
+    """
+    Controller ``alias``'s settings in ``lr_controller_kwargs``: its part when they are keyed by alias, or all of
+    them when they are plain arguments, which belong to controller ``owner`` (the configured ``lr_controller``).
+
+    :raises ValueError: the kwargs hold no settings for ``alias``; the message says what to add
+    """
+    by_alias = settings_by_alias(lr_controller_kwargs)
+    if by_alias is not None:
+        if alias not in by_alias:
+            raise ValueError(
+                f"lr_controller_kwargs hold settings for {sorted(by_alias)} but none for {alias!r}: add an entry "
+                f"{alias!r} (an empty mapping for the defaults)."
+            )
+        return by_alias[alias]
+    if owner != alias:
+        raise ValueError(
+            f"lr_controller_kwargs are the plain arguments of {owner!r}, but {alias!r}'s are needed: key them by "
+            "controller alias, as zoo_configs/maddpg.yml does."
+        )
+    return dict(lr_controller_kwargs or {})
+
+
 def make_lr_controller(
     lr_controller: str | LRController,
     lr_controller_kwargs: dict[str, Any] | None,
@@ -541,14 +564,7 @@ def make_lr_controller(
     name = lr_controller.lower()
     if name not in LR_CONTROLLER_ALIASES:
         raise ValueError(f"Unknown lr_controller {lr_controller!r}: choose one of {LR_CONTROLLER_ALIASES}.")
-    by_alias = settings_by_alias(kwargs)
-    if by_alias is not None:
-        if name not in by_alias:
-            raise ValueError(
-                f"lr_controller_kwargs holds settings for {sorted(kwargs)} but none for the chosen lr_controller "
-                f"{name!r}: add an entry {name!r} (an empty mapping for the defaults)."
-            )
-        kwargs = by_alias[name]
+    kwargs = settings_for(kwargs, name, owner=name)
 
     if name == "fixed":
         half = kwargs.pop("l", default_l) / 2

@@ -107,9 +107,8 @@ def build_parser() -> argparse.ArgumentParser:
         description="Grid search over the critic's rate l_c and the actors' ||l_a|| (the paper: each 0.001 to 0.01 in "
         "steps of 0.001, 100 pairs) for one env, on Optuna's GridSampler. Workers on this machine (--workers) and on "
         "others share the study through --storage; a worker killed mid-trial loses no finished trial, and its trial is "
-        "trained again by another worker (heartbeat, RDB storages). Rerunning the command resumes the study. "
-        "Trial runs "
-        "go to OUTPUT/STUDY/, all trials to OUTPUT/STUDY/trials.csv.",
+        "trained again by another worker (heartbeat, RDB storages). Rerunning the command resumes the study. Trial "
+        "runs go to OUTPUT/STUDY/, all trials to OUTPUT/STUDY/trials.csv.",
     )
     grid.add_argument("--env", required=True, help="env id or MPE short name (gt, cn, pp, cl)")
     grid.add_argument(

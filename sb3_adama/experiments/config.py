@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 import torch as th
 
-from sb3_adama.common.lr_controllers import settings_by_alias
+from sb3_adama.common.lr_controllers import settings_for
 from sb3_adama.common.utils import optional_import
 
 # Env names live in sb3_adama.envs.registry; imported here for the experiments' users of this module.
@@ -133,21 +133,7 @@ def controller_settings(model_kwargs: dict[str, Any], alias: str) -> dict[str, A
     The settings of controller ``alias`` in an entry's ``lr_controller_kwargs``: its part when they are keyed by alias
     (as in the repository's configs), or all of them when they are plain and belong to the entry's ``lr_controller``.
     """
-    kwargs = dict(model_kwargs.get("lr_controller_kwargs") or {})
-    by_alias = settings_by_alias(kwargs)
-    if by_alias is not None:
-        if alias not in by_alias:
-            raise ValueError(
-                f"The config entry's lr_controller_kwargs have no settings for {alias!r} (only for {sorted(kwargs)}): "
-                f"add an entry {alias!r} to them."
-            )
-        return by_alias[alias]
-    if model_kwargs.get("lr_controller", "adama") == alias:
-        return kwargs
-    raise ValueError(
-        f"The config entry's lr_controller_kwargs are those of {model_kwargs.get('lr_controller', 'adama')!r} only, "
-        f"but this method needs {alias!r}'s: key them by controller alias, as zoo_configs/maddpg.yml does."
-    )
+    return settings_for(model_kwargs.get("lr_controller_kwargs"), alias, model_kwargs.get("lr_controller", "adama"))
 
 
 def _yaml_float(value: float) -> str:
