@@ -17,3 +17,9 @@ def write_section(path: Path, heading: str, body: str) -> None:
         text = text.rstrip("\n") + "\n\n" + section
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(text)
+
+
+def write_benchmark(path: Path, heading: str, description: str, command: str, result: str, machine: str) -> None:
+    """A benchmark's section: what it measures, the command that printed the table, the table, the machine."""
+    write_section(path, heading, f"{description}\n\n```\n{command}\n```\n\n{result}\n\nMeasured on: {machine}.")
+    print(f"wrote the table under '{heading}' in {path}")

@@ -31,7 +31,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from sb3_adama.envs.mpe import SCENARIOS, make_vec_env  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from docs_section import write_section  # noqa: E402
+from docs_section import write_benchmark  # noqa: E402
 
 SECTION = "## Environment speed"
 # mpe2 1.2 renamed simple_spread_v3 (mpe2 1.1) to simple_spread_v4: the same task.
@@ -139,17 +139,15 @@ def main() -> None:
     result = table(reference, rows)
     print(result)
     if args.docs is not None:
-        body = (
+        description = (
             "Steps per second of the four MPE scenarios (`sb3_adama.envs.mpe`) through their PettingZoo face "
             "(`<scenario>.parallel_env()`, one copy) and their SB3 vector env (`make_vec_env(name, n)`, counting "
-            f"each copy's step), as ratios to mpe2's `{SPREAD.split('.')[1]}.parallel_env(N=4, "
-            "continuous_actions=True)` "
-            "measured in the same run. Random actions are drawn beforehand for every env; resets are included. "
-            f"Best of {args.repeats} interleaved rounds of {args.seconds:g} s each.\n\n"
-            f"```\n{command}\n```\n\n{result}\n\nMeasured on: {machine}."
+            "each copy's step), as ratios to mpe2's "
+            f"`{SPREAD.split('.')[1]}.parallel_env(N=4, continuous_actions=True)` measured in the same run. Random "
+            "actions are drawn beforehand for every env; resets are included. "
+            f"Best of {args.repeats} interleaved rounds of {args.seconds:g} s each."
         )
-        write_section(args.docs, SECTION, body)
-        print(f"wrote the table under '{SECTION}' in {args.docs}")
+        write_benchmark(args.docs, SECTION, description, command, result, machine)
 
 
 if __name__ == "__main__":

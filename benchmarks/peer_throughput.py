@@ -39,7 +39,7 @@ from sb3_adama import MADDPG  # noqa: E402
 from sb3_adama.envs import JointActionWrapper  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from docs_section import write_section  # noqa: E402
+from docs_section import write_benchmark  # noqa: E402
 
 SECTION = "## Peer-task throughput"
 SPREAD = "mpe2.simple_spread_v4" if importlib.util.find_spec("mpe2.simple_spread_v4") else "mpe2.simple_spread_v3"
@@ -161,14 +161,12 @@ def main() -> None:
     if args.docs is not None:
         command = "python benchmarks/peer_throughput.py" + (" --quick" if args.quick else "")
         machine = f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, torch {th.__version__}"
-        body = (
+        description = (
             f"MADDPG on mpe2's `{SPREAD.split('.')[1]}` (N = 3, 25-step episodes, continuous actions, batch 1024, one "
             "gradient step per episode) against mpe2's own stepping in the same run; the shares split "
-            f"`learn()`'s wall time. Best of {args.rounds} interleaved rounds of {args.steps:,} env steps.\n\n"
-            f"```\n{command}\n```\n\n{result}\n\nMeasured on: {machine}."
+            f"`learn()`'s wall time. Best of {args.rounds} interleaved rounds of {args.steps:,} env steps."
         )
-        write_section(args.docs, SECTION, body)
-        print(f"wrote the table under '{SECTION}' in {args.docs}")
+        write_benchmark(args.docs, SECTION, description, command, result, machine)
 
 
 if __name__ == "__main__":

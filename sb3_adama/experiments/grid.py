@@ -172,17 +172,20 @@ def make_storage(
         kwargs.update({"heartbeat_interval": heartbeat_interval, "grace_period": grace_period, callback_name: callback})
     from sqlalchemy.exc import SQLAlchemyError
 
-    for attempt in range(10):
+
+    def connect() -> Any:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+            return optuna.storages.RDBStorage(url, **kwargs)
+
+    # Workers starting together race to create the tables of a new database: the losers try again, up to ten
+    # times in all; the last try's error is the one raised.
+    for attempt in range(1, 10):
         try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
-                return optuna.storages.RDBStorage(url, **kwargs)
+            return connect()
         except SQLAlchemyError:
-            # Workers starting together race to create the tables of a new database: the losers try again.
-            if attempt == 9:
-                raise
-            time.sleep(0.2 * (attempt + 1))
-    raise AssertionError("unreachable")
+            time.sleep(0.2 * attempt)
+    return connect()
 
 
 def _key(critic_lr: float, actor_lr_norm: float) -> tuple[float, float]:
