@@ -1,6 +1,7 @@
 """The helpers of docs/results/ that turn runs into the numbers of docs/RESULTS.md."""
 
 import importlib.util
+import math
 import pathlib
 
 import numpy as np
@@ -75,3 +76,7 @@ def test_the_budget_sweeps_worst_case_loss(tmp_path):
     assert (best, worst, loss) == (-13.0, -20.0, 7.0) and abs(relative - 7.0 / 8.61) < 1e-12
     # No floor, or a best at or below it: no relative loss.
     assert robustness.worst_case({0.01: -30.0}, -21.61)[3] is None and robustness.worst_case({1: 0.0}, None)[3] is None
+    # A diverged run (NaN return) counts at the random floor, and is counted.
+    assert robustness.scored([-12.0, math.nan], floors["GT"]) == ([-12.0, -21.61], 1)
+    values, diverged = robustness.scored([math.nan], None)
+    assert math.isnan(values[0]) and diverged == 1

@@ -46,6 +46,21 @@ def test_mean_and_standard_error_over_seeds(summary):
     assert math.isnan(cells[CN, "adama"].standard_error)  # one seed: no error bar
 
 
+def test_a_diverged_run_is_reported_as_such_and_never_best(tmp_path):
+    # A run whose parameters became NaN ends with a NaN return: the table says so instead of "nan ± nan".
+    write_summary(tmp_path / "summary.csv", [
+        (GT, "adama", 0, "nan", 10.0), (GT, "adama", 1, -5.0, 10.0),
+        (GT, "fixed", 0, -11.0, 10.0), (GT, "fixed", 1, -13.0, 10.0),
+        (CN, "adama", 0, "nan", 10.0), (CN, "fixed", 0, "nan", 10.0),
+    ])  # fmt: skip
+    cells = {(cell.env, cell.method): cell for cell in load_cells([tmp_path])}
+    assert cells[GT, "adama"].n_diverged == 1 and cells[GT, "fixed"].n_diverged == 0
+    by_method = rows(returns_table(load_cells([tmp_path]), envs=[GT, CN], methods=["adama", "fixed"]))
+    assert by_method["AdaMa"][0].startswith("diverged in 1 of 2 (the other: -5.00)")
+    assert by_method["Fixed lr"][0].startswith("**-12.00** ± 1.00")  # best: the other method's -5 diverged once
+    assert by_method["AdaMa"][1].startswith("diverged in 1 of 1") and "**" not in by_method["Fixed lr"][1]
+
+
 def test_returns_table_orders_marks_the_best_and_leaves_missing_runs_blank(summary):
     table = returns_table(load_cells([summary]), envs=[GT, CN], methods=["fixed", "adama", "adaptive_magnitude"])
     lines = table.splitlines()

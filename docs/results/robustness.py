@@ -9,6 +9,8 @@ Prints two Markdown tables: the final return (mean over seeds ± standard error)
 method its best and worst mean over the sweep, the loss ``best - worst``, and that loss as a fraction of the best's
 distance to the random-action floor (``docs/results/tables/random.md``): 0 is a method whose budget does not matter,
 1 one that falls to random at its worst l. With ``--figures``, one figure per task: return against l (log axis).
+A run that diverged (its final return is NaN: its parameters became NaN) counts at the random floor, no better than
+acting at random, and its cell says how many diverged.
 """
 
 from __future__ import annotations
@@ -57,6 +59,14 @@ def random_floor(path: pathlib.Path = RANDOM_TABLE) -> dict[str, float]:
     return floors
 
 
+def scored(values: list[float], floor: float | None) -> tuple[list[float], int]:
+    """The returns with a diverged run's NaN counted at the random floor, and how many diverged."""
+    diverged = sum(not math.isfinite(v) for v in values)
+    if floor is None:
+        return values, diverged
+    return [v if math.isfinite(v) else floor for v in values], diverged
+
+
 def worst_case(means: dict[float, float], floor: float | None) -> tuple[float, float, float, float | None]:
     """(best mean, worst mean, loss, loss relative to the best's distance to the floor) over a sweep."""
     best, worst = max(means.values()), min(means.values())
@@ -85,8 +95,10 @@ def main() -> None:
             cells = []
             for budget in budgets:
                 if budget in per_l:
-                    mean, se = mean_se(per_l[budget])
-                    cells.append(f"{mean:.2f} ± {se:.2f} ({len(per_l[budget])})")
+                    values, diverged = scored(per_l[budget], floors.get(env_label(env)))
+                    mean, se = mean_se(values)
+                    note = f", {diverged} diverged" if diverged else ""
+                    cells.append(f"{mean:.2f} ± {se:.2f} ({len(values)}{note})")
                 else:
                     cells.append("–")
             print(f"| {env_label(env)} | {method} | " + " | ".join(cells) + " |")
@@ -97,7 +109,8 @@ def main() -> None:
         for (e, method), per_l in sorted(sweep.items()):
             if e != env:
                 continue
-            means = {budget: mean_se(values)[0] for budget, values in per_l.items()}
+            floor = floors.get(env_label(env))
+            means = {budget: mean_se(scored(values, floor)[0])[0] for budget, values in per_l.items()}
             best, worst, loss, relative = worst_case(means, floors.get(env_label(env)))
             at = {value: budget for budget, value in means.items()}
             rel = "–" if relative is None else f"{relative:.2f}"
@@ -118,7 +131,7 @@ def main() -> None:
                 if e != env:
                     continue
                 xs = sorted(per_l)
-                stats = [mean_se(per_l[x]) for x in xs]
+                stats = [mean_se(scored(per_l[x], floors.get(env_label(env)))[0]) for x in xs]
                 means, errors = [m for m, _ in stats], [s for _, s in stats]
                 axes.errorbar(xs, means, yerr=errors, marker="o", capsize=3, label=method)
             axes.set_xscale("log")

@@ -33,7 +33,13 @@ class Cell:
 
     @property
     def mean(self) -> float:
+        """The mean final return over seeds: NaN where a run diverged (its parameters, so its returns, are NaN)."""
         return float(np.mean(self.returns))
+
+    @property
+    def n_diverged(self) -> int:
+        """The runs whose final return is not a number: training diverged (a loss became infinite, then NaN)."""
+        return sum(not math.isfinite(value) for value in self.returns)
 
     @property
     def standard_error(self) -> float:
@@ -116,6 +122,7 @@ def returns_table(
     """
     A Markdown table, one row per (algorithm and) method and one column per env, of the final mean return over
     seeds ± its standard error, with the number of seeds where they differ; the best mean of each column in bold.
+    A method with runs that diverged (final return NaN) says so, with the mean of its other runs, and is never best.
 
     :param cells: from :func:`load_cells`
     :param envs: these envs in this order (default: all, in order of appearance)
@@ -132,7 +139,8 @@ def returns_table(
     algos = list(dict.fromkeys(cell.algo for cell in cells))
     rows = [(algo, method) for algo in algos for method in _order([c.method for c in cells if c.algo == algo], methods)]
     by_key = {(cell.algo, cell.method, cell.env): cell for cell in cells}
-    best = {env: max(cell.mean for cell in cells if cell.env == env) for env in env_order}
+    # The best of a column among the methods none of whose runs diverged.
+    best = {env: max((c.mean for c in cells if c.env == env and not c.n_diverged), default=None) for env in env_order}
     seeds = {cell.n for cell in cells}
     lines = [
         "| method | " + " | ".join(env_label(env) for env in env_order) + " |",
@@ -148,6 +156,13 @@ def returns_table(
             cell = by_key.get((algo, method, env))
             if cell is None:
                 entries.append("")
+                continue
+            if cell.n_diverged:
+                finite = [value for value in cell.returns if math.isfinite(value)]
+                text = f"diverged in {cell.n_diverged} of {cell.n}"
+                if finite:
+                    text += f" (the other{'s' if len(finite) > 1 else ''}: {np.mean(finite):.{digits}f})"
+                entries.append(text)
                 continue
             text = f"{cell.mean:.{digits}f}"
             if cell.mean == best[env]:
