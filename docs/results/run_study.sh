@@ -81,15 +81,22 @@ adam_tuned)
 lsweep)
     # Robustness to the budget l (issue 15): fixed Adam (l_c = ||l_a|| = l / 2), AdaMa on Adam with eq. (2) and
     # m = "auto", and AdaMa on Adam with the balance chosen by the `balance` stage (NEW_BALANCE=rank, say), 3 seeds.
+    # LSWEEP_METHODS=adama_adam_rank (say) runs only those methods: two such commands with disjoint methods may
+    # share the output, one per core.
+    methods=${LSWEEP_METHODS:-adam_fixed,adama_adam${NEW_BALANCE:+,adama_adam_$NEW_BALANCE}}
     for L in $LSWEEP; do
         half=$($PY -c "print($L / 2)")
-        adama=adama_adam${NEW_BALANCE:+,adama_adam_$NEW_BALANCE}
         for env in gt cn pp cl "$SPREAD"; do
             common=(--env "$env" --conf-file "$CONF" --seeds 3 $(budget "$env") "${NENVS[@]}" --hyperparams "$EXPLORE"
                     --output "$OUT/lsweep/l_$L" --no-save-model --no-progress-bar --workers "${WORKERS:-2}")
-            $PY -m sb3_adama.experiments run "${common[@]}" --methods adam_fixed --controller "critic_lr=$half" \
-                "actor_lr_norm=$half"
-            $PY -m sb3_adama.experiments run "${common[@]}" --methods "$adama" --controller "l=$L"
+            for method in ${methods//,/ }; do
+                if [ "$method" = adam_fixed ]; then
+                    rates=("critic_lr=$half" "actor_lr_norm=$half")
+                else
+                    rates=("l=$L")
+                fi
+                $PY -m sb3_adama.experiments run "${common[@]}" --methods "$method" --controller "${rates[@]}"
+            done
         done
     done
     ;;
