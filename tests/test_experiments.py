@@ -22,10 +22,10 @@ GT = "sb3_adama/GoingTogether-v0"
 FAST = {"batch_size": 32, "learning_starts": 100, "buffer_size": 5000}
 
 
-def plan(output, methods=("adama",), seeds=(0,), timesteps=400, **kwargs):
+def plan(output, methods=("adama",), seeds=(0,), timesteps=400, hyperparams=None, **kwargs):
     return plan_runs(
         "maddpg", [GT], {GT: list(methods)}, seeds, output, timesteps=timesteps, eval_freq=200, eval_episodes=4,
-        hyperparams=FAST, **kwargs,
+        hyperparams=hyperparams or FAST, **kwargs,
     )  # fmt: skip
 
 
@@ -220,3 +220,28 @@ def test_the_progress_bar_shows_the_latest_evaluation_return(tmp_path, capsys):
     # The bar shows the run's evaluation returns as they come (and tqdm its rate and time left).
     assert shown and "step/s" in err
     assert {float(value) for value in shown} <= {float(f"{float(row.split(',')[2]):.4g}") for row in evaluations}
+
+
+def test_gaussian_action_noise_from_a_config_as_rl_zoo_reads_it(tmp_path):
+    from stable_baselines3.common.noise import NormalActionNoise
+
+    from sb3_adama.experiments.config import with_action_noise
+
+    kwargs = with_action_noise({"noise_type": "normal", "noise_std": 0.2, "batch_size": 32}, n_actions=4)
+    noise = kwargs.pop("action_noise")
+    assert kwargs == {"batch_size": 32} and isinstance(noise, NormalActionNoise)
+    assert noise._sigma.tolist() == [0.2] * 4 and noise._mu.tolist() == [0.0] * 4
+    # A run trained with it explores differently, and records the noise among its settings.
+    noisy = plan(tmp_path / "noisy", hyperparams={**FAST, "noise_type": "normal", "noise_std": 0.3})[0]
+    plain = plan(tmp_path / "plain")[0]
+    assert run_one(noisy)["final_mean_return"] != run_one(plain)["final_mean_return"]
+    assert noisy.settings()["model_kwargs"]["noise_std"] == 0.3
+    # Wrong settings are said when the runs are planned, before anything trains.
+    for bad, message in (
+        ({"noise_type": "gauss", "noise_std": 0.1}, "noise_type must be one of"),
+        ({"noise_type": "normal"}, "needs noise_std"),
+        ({"noise_std": 0.1}, "without noise_type"),
+    ):
+        with pytest.raises(ValueError, match=message):
+            plan(tmp_path / "bad", hyperparams={**FAST, **bad})
+    assert not (tmp_path / "bad").exists()

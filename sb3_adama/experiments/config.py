@@ -30,7 +30,8 @@ from sb3_adama.envs.registry import env_label, env_sort_key, env_tag, is_mpe, re
 CONFIG_DIR = pathlib.Path(__file__).resolve().parents[1] / "zoo_configs"
 ALGORITHMS = ("maddpg", "dop")
 # rl-zoo keys the experiment runner cannot honour (they wrap or normalise the env in ways it does not replicate).
-_UNSUPPORTED_KEYS = ("normalize", "env_wrapper", "vec_env_wrapper", "frame_stack", "monitor_kwargs", "noise_type")
+_UNSUPPORTED_KEYS = ("normalize", "env_wrapper", "vec_env_wrapper", "frame_stack", "monitor_kwargs")
+NOISE_TYPES = ("normal", "ornstein-uhlenbeck")
 
 
 def _require_yaml() -> Any:
@@ -126,6 +127,31 @@ def split_entry(entry: dict[str, Any]) -> EntrySettings:
         entry["train_freq"] = tuple(entry["train_freq"])
     entry.setdefault("policy", "MlpPolicy")
     return EntrySettings(n_timesteps, n_envs, env_kwargs, entry)
+
+
+def with_action_noise(model_kwargs: dict[str, Any], n_actions: int) -> dict[str, Any]:
+    """
+    rl-zoo's ``noise_type`` (``normal`` or ``ornstein-uhlenbeck``) and ``noise_std`` as the algorithm's
+    ``action_noise``: zero-mean noise of that standard deviation on every action dimension (actions scaled to
+    [-1, 1]), added to the exploration action at every step; a copy of ``model_kwargs`` without them.
+    """
+    kwargs = dict(model_kwargs)
+    noise_type, noise_std = kwargs.pop("noise_type", None), kwargs.pop("noise_std", None)
+    if noise_type is None:
+        if noise_std is not None:
+            raise ValueError("noise_std is given without noise_type: add noise_type: normal (or ornstein-uhlenbeck).")
+        return kwargs
+    if noise_type not in NOISE_TYPES:
+        raise ValueError(f"noise_type must be one of {NOISE_TYPES}, got {noise_type!r}.")
+    if "action_noise" in kwargs:
+        raise ValueError("Give either noise_type and noise_std or action_noise, not both.")
+    if noise_std is None or not isinstance(noise_std, (int, float)) or not math.isfinite(noise_std) or noise_std < 0:
+        raise ValueError(f"noise_type {noise_type!r} needs noise_std, a number >= 0 (0.1, say), got {noise_std!r}.")
+    from stable_baselines3.common.noise import NormalActionNoise, OrnsteinUhlenbeckActionNoise
+
+    noise_class = NormalActionNoise if noise_type == "normal" else OrnsteinUhlenbeckActionNoise
+    kwargs["action_noise"] = noise_class(mean=np.zeros(n_actions), sigma=float(noise_std) * np.ones(n_actions))
+    return kwargs
 
 
 def controller_settings(model_kwargs: dict[str, Any], alias: str) -> dict[str, Any]:

@@ -35,6 +35,7 @@ import sys
 from collections.abc import Callable, Sequence
 from typing import Any
 
+import numpy as np
 import torch as th
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecEnv
@@ -48,7 +49,7 @@ from sb3_adama.experiments.checkpoints import (
     restore_env,
     write_checkpoint,
 )
-from sb3_adama.experiments.config import algorithm_class
+from sb3_adama.experiments.config import algorithm_class, with_action_noise
 from sb3_adama.experiments.processes import (  # noqa: F401  (available_cores is also imported from here)
     SPAWN,
     available_cores,
@@ -135,7 +136,7 @@ def run_one(spec: RunSpec, report: Callable[[int, float | None], None] | None = 
             seed=spec.seed,
             device=spec.device,
             verbose=0,
-            **spec.constructor_kwargs(),
+            **with_action_noise(spec.constructor_kwargs(), int(np.prod(env.action_space.shape))),
         )
     else:
         env = restore_env(env, _read_pickle(checkpoint.path / "env.pkl"))

@@ -162,7 +162,13 @@ def plan_runs(
     :param hyperparams: constructor arguments replacing the entry's (``policy_kwargs`` may be a string, as in configs)
     :param options: other :class:`RunSpec` fields (``tensorboard``, ``save_model``, ``log_freq``, ``device``)
     """
-    from sb3_adama.experiments.config import default_config, evaluate_kwargs_string, load_entry, split_entry
+    from sb3_adama.experiments.config import (
+        default_config,
+        evaluate_kwargs_string,
+        load_entry,
+        split_entry,
+        with_action_noise,
+    )
 
     conf_file = conf_file or default_config(algo)
     specs = []
@@ -175,6 +181,7 @@ def plan_runs(
             if key.endswith("_kwargs") and isinstance(value, str):
                 value = evaluate_kwargs_string(value, key)
             model_kwargs[key] = value
+        with_action_noise(model_kwargs, 1)  # a wrong noise_type or noise_std is said now, before any run trains
         n_agents = _count_agents(env_id, entry.env_kwargs)
         budget = int(timesteps or entry.n_timesteps)
         frequency = int(eval_freq or max(1, budget // 50))
