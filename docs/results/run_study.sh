@@ -245,7 +245,7 @@ collect)
         $PY docs/results/contributions.py "$OUT/mujoco" --epsilon 0.05 > "$TAB/mujoco_contributions.md"
     fi
     # Issue 15: the balances without m, grid-tuned Adam, the budget sweep.
-    [ -f "$OUT/balance/summary.csv" ] && table "$OUT/balance" > "$TAB/balance.md"
+    [ -f "$OUT/balance/summary.csv" ] && table "$OUT/balance" --methods "$BALANCE_METHODS" --env "gt,cn,pp,cl,$SPREAD" > "$TAB/balance.md"
     for grid in "$OUT"/adam_grid/*-adam_fixed-grid; do
         [ -f "$grid/trials.csv" ] && table --grid "$grid" > "$TAB/adam_grid_$(basename "$grid" -adam_fixed-grid | sed 's/^maddpg-//').md"
     done
