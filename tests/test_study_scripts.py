@@ -80,3 +80,29 @@ def test_the_budget_sweeps_worst_case_loss(tmp_path):
     assert robustness.scored([-12.0, math.nan], floors["GT"]) == ([-12.0, -21.61], 1)
     values, diverged = robustness.scored([math.nan], None)
     assert math.isnan(values[0]) and diverged == 1
+
+
+def test_the_tuning_free_goal_counts_tasks_within_one_standard_error(tmp_path, capsys):
+    goal = load("goal")
+    header = "algo,env,method,seed,timesteps,episodes,n_updates,final_mean_return,final_std_return,best_mean_return,"
+    gt, cn = "sb3_adama/GoingTogether-v0", "sb3_adama/CooperativeNavigation-v0"
+    runs = [
+        (gt, "default", [-13.0, -13.2]), (gt, "sgd", [-12.9, -13.1]), (gt, "adam", [-14.0, -14.0]),  # 0.1 below: yes
+        (cn, "default", [-7.5, -7.5]), (cn, "sgd", [-7.0, -7.0]), (cn, "adam", [-7.2, -7.2]),  # 0.3 below: no
+    ]  # fmt: skip
+    rows = [f"maddpg,{env},{m},{k},1,1,1,{r},0,0,1" for env, m, returns in runs for k, r in enumerate(returns)]
+    (tmp_path / "summary.csv").write_text(header + "wall_time_s\n" + "\n".join(rows) + "\n")
+    argv = ["--candidate", f"default={tmp_path}:default", "--baseline", f"SGD={tmp_path}:sgd",
+            "--baseline", f"Adam={tmp_path}:adam"]  # fmt: skip
+    assert goal.main(argv) == 0
+    out = capsys.readouterr().out
+    assert "| GT | -13.00 ± 0.10 (2) | -14.00 ± 0.00 (2) | -13.10 ± 0.10 (2), yes |" in out
+    assert "| CN | -7.00 ± 0.00 (2) | -7.20 ± 0.00 (2) | -7.50 ± 0.00 (2), no |" in out
+    assert "best baseline in 1 of 2 tasks" in out
+    # A diverged candidate run fails its task whatever its other seeds reach.
+    cells = {cell.method: cell for cell in goal.load_cells([tmp_path]) if cell.env == gt}
+    diverged = goal.Cell(**{**cells["default"].__dict__, "returns": (math.nan, 0.0)})
+    assert not goal.within(diverged, cells["sgd"]) and goal.within(cells["default"], cells["sgd"])
+    with pytest.raises(SystemExit):  # argparse's error: the form LABEL=FOLDER:METHOD is said
+        goal.main(["--candidate", "no-folder", "--baseline", f"SGD={tmp_path}:sgd"])
+    assert "LABEL=FOLDER:METHOD" in capsys.readouterr().err
