@@ -7,6 +7,7 @@ from stable_baselines3.common.type_aliases import MaybeCallback
 
 from sb3_adama.dop.policies import DecomposedCritic, DOPPolicy, MlpPolicy
 from sb3_adama.maddpg.maddpg import MADDPG
+from sb3_adama.maddpg.policies import CriticEnsemble
 
 SelfDOP = TypeVar("SelfDOP", bound="DOP")
 
@@ -53,10 +54,12 @@ class DOP(MADDPG):
 
     def _setup_model(self) -> None:
         super()._setup_model()
-        if not isinstance(self.policy.critic, DecomposedCritic):
+        critic = self.policy.critic
+        critics = critic.q_nets if isinstance(critic, CriticEnsemble) else [critic]  # several: TD3's twin critics
+        if not all(isinstance(q, DecomposedCritic) for q in critics):
             raise ValueError(
                 f"DOP needs a policy with DOP's decomposed critic, got {type(self.policy).__name__} whose critic is "
-                f"{type(self.policy.critic).__name__}. Use policy='MlpPolicy' (DOPPolicy), or MADDPG for a joint "
+                f"{type(critics[0]).__name__}. Use policy='MlpPolicy' (DOPPolicy), or MADDPG for a joint "
                 "critic."
             )
 

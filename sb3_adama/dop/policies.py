@@ -100,6 +100,7 @@ class DOPPolicy(MADDPGPolicy):
     :param optimizer_class: optimizer of actors and critic (``th.optim.SGD`` reproduces the paper)
     :param optimizer_kwargs: extra arguments of the optimizer (not ``lr``)
     :param normalize_images: kept for SB3 compatibility; observations are flat vectors here
+    :param n_critics: decomposed critics trained on the TD target (see :class:`MADDPGPolicy`)
     """
 
     critic: DecomposedCritic
@@ -117,6 +118,7 @@ class DOPPolicy(MADDPGPolicy):
         optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
         optimizer_kwargs: dict[str, Any] | None = None,
         normalize_images: bool = True,
+        n_critics: int = 1,
     ) -> None:
         if mixer_net_arch is not None and (
             not isinstance(mixer_net_arch, (list, tuple))
@@ -137,6 +139,7 @@ class DOPPolicy(MADDPGPolicy):
             optimizer_class=optimizer_class,
             optimizer_kwargs=optimizer_kwargs,
             normalize_images=normalize_images,
+            n_critics=n_critics,
         )
 
     def make_critic(self, net_arch: list[int]) -> nn.Module:

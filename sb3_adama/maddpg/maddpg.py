@@ -21,9 +21,9 @@ from torch.nn import functional as F
 
 from sb3_adama.common.lr_controllers import LRController, make_lr_controller
 from sb3_adama.common.optim_directions import update_direction, update_directions
-from sb3_adama.common.utils import is_plain_sgd
+from sb3_adama.common.utils import is_integer, is_plain_sgd
 from sb3_adama.envs.layout import single_agent_layout
-from sb3_adama.maddpg.policies import MADDPGPolicy, MlpPolicy
+from sb3_adama.maddpg.policies import MADDPGPolicy, MlpPolicy, q_values
 
 SelfMADDPG = TypeVar("SelfMADDPG", bound="MADDPG")
 
@@ -102,7 +102,13 @@ class MADDPG(OffPolicyAlgorithm):
         (Section 4.6)
     :param exploration_final_eps: final eps
     :param exploration_episodes: episodes over which eps is annealed linearly, then kept constant
-    :param action_noise: extra action noise added after the eps-mixture (none by default)
+    :param action_noise: extra action noise added after the eps-mixture (none by default; SB3's
+        ``NormalActionNoise`` is Gaussian exploration, for which set the eps to 0)
+    :param policy_delay: update the actors (and the targets) every this many critic updates (TD3: 2); the
+        learning-rate controller steps with the actors, so l_c stays as last set in between
+    :param target_policy_noise: std of the Gaussian noise added to the target actions of the TD target (TD3's
+        target policy smoothing: 0.2); 0 adds none
+    :param target_noise_clip: the target noise is clipped to [-target_noise_clip, target_noise_clip]
     :param replay_buffer_class: replay buffer class to use (``None``: SB3's ``ReplayBuffer``)
     :param replay_buffer_kwargs: keyword arguments of the replay buffer
     :param optimize_memory_usage: SB3's memory-efficient replay buffer
@@ -119,6 +125,10 @@ class MADDPG(OffPolicyAlgorithm):
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MlpPolicy": MlpPolicy}
     policy: MADDPGPolicy
+    # The TD3 options' defaults, also for models saved before they existed (a load sets only what was saved).
+    policy_delay: int = 1
+    target_policy_noise: float = 0.0
+    target_noise_clip: float = 0.5
 
     def __init__(
         self,
@@ -139,6 +149,9 @@ class MADDPG(OffPolicyAlgorithm):
         exploration_final_eps: float = 0.1,
         exploration_episodes: int = 10_000,
         action_noise: ActionNoise | None = None,
+        policy_delay: int = 1,
+        target_policy_noise: float = 0.0,
+        target_noise_clip: float = 0.5,
         replay_buffer_class: type[ReplayBuffer] | None = None,
         replay_buffer_kwargs: dict[str, Any] | None = None,
         optimize_memory_usage: bool = False,
@@ -162,6 +175,12 @@ class MADDPG(OffPolicyAlgorithm):
             raise ValueError("exploration_initial_eps and exploration_final_eps must lie in [0, 1].")
         if exploration_episodes < 0:
             raise ValueError(f"exploration_episodes must be >= 0, got {exploration_episodes}.")
+        if not is_integer(policy_delay) or policy_delay < 1:
+            raise ValueError(f"policy_delay must be an integer >= 1 (TD3: 2), got {policy_delay!r}.")
+        if not np.isfinite(target_policy_noise) or target_policy_noise < 0:
+            raise ValueError(f"target_policy_noise must be >= 0 (TD3: 0.2; 0 for none), got {target_policy_noise!r}.")
+        if not np.isfinite(target_noise_clip) or target_noise_clip <= 0:
+            raise ValueError(f"target_noise_clip must be > 0 (TD3: 0.5), got {target_noise_clip!r}.")
         super().__init__(
             policy,
             env,
@@ -191,6 +210,9 @@ class MADDPG(OffPolicyAlgorithm):
         self.lr_controller = make_lr_controller(lr_controller, lr_controller_kwargs, float(learning_rate))
         self.lr_controller_kwargs = lr_controller_kwargs
         self.target_update_interval = target_update_interval
+        self.policy_delay = int(policy_delay)
+        self.target_policy_noise = float(target_policy_noise)
+        self.target_noise_clip = float(target_noise_clip)
         self.exploration_initial_eps = exploration_initial_eps
         self.exploration_final_eps = exploration_final_eps
         self.exploration_episodes = exploration_episodes
@@ -430,46 +452,71 @@ class MADDPG(OffPolicyAlgorithm):
             data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[union-attr]
             discounts = data.discounts if data.discounts is not None else self.gamma
 
-            # TD target y = r + gamma (1 - done) Q^-(o', pi^-(o')) and TD loss delta(phi) (Section 3.1).
-            with th.no_grad():
-                next_actions = self.policy.target_action(data.next_observations)
-                next_q = self.policy.critic_target(data.next_observations, next_actions)
-                target_q = data.rewards + (1.0 - data.dones) * discounts * next_q
-            critic_loss = F.mse_loss(self.critic(data.observations, data.actions), target_q)
+            # TD target y = r + gamma (1 - done) Q^-(o', pi^-(o')) and TD loss delta(phi) (Section 3.1); with several
+            # critics, y takes the least of their targets and delta sums their losses (TD3's clipped double Q).
+            target_q = self._td_target(data.next_observations, data.rewards, data.dones, discounts)
+            current_q = q_values(self.critic, data.observations, data.actions)
+            losses = [F.mse_loss(q, target_q) for q in current_q]
+            critic_loss = sum(losses[1:], losses[0])
             critic_grads = th.autograd.grad(critic_loss, critic_params)
+            # With policy_delay > 1 (TD3), the actors, the controller and the targets step every policy_delay updates.
+            update_actors = self._n_updates % self.policy_delay == 0
 
-            # Actors' objective J = mean Q(o, pi_1(o_1), ..., pi_N(o_N)), its gradients g_i = dJ/dtheta_i (as -g_i, what
-            # the optimizers descend) and the contributions the controller asks for, all at the pre-update parameters:
-            # the critic's c (eq. 2) and the actors' d (eq. 1 or 3).
-            objective, descent_grads, critic_contribution, actor_contributions = (
-                self._actor_gradients_and_contributions(data.observations, critic_grads)
-            )
+            if update_actors:
+                # Actors' objective J = mean Q(o, pi_1(o_1), ..., pi_N(o_N)), its gradients g_i = dJ/dtheta_i (as
+                # -g_i, what the optimizers descend) and the contributions the controller asks for, all at the
+                # pre-update parameters: the critic's c (eq. 2) and the actors' d (eq. 1 or 3).
+                objective, descent_grads, critic_contribution, actor_contributions = (
+                    self._actor_gradients_and_contributions(data.observations, critic_grads)
+                )
 
-            # Learning-rate step: eq. (2) for l_c and ||l_a||, then eq. (1) or (3) for the direction of l_a.
-            self.lr_controller.step(critic_contribution, actor_contributions)
-            self._apply_learning_rates()
+                # Learning-rate step: eq. (2) for l_c and ||l_a||, then eq. (1) or (3) for the direction of l_a.
+                self.lr_controller.step(critic_contribution, actor_contributions)
+                self._apply_learning_rates()
 
             # Parameter steps: phi <- phi - l_c d(delta)/d(phi), theta_i <- theta_i + l_a_i g_i (Algorithm 1, 12-13),
             # through the optimizers (plain SGD is exactly these formulas).
             for param, grad in zip(critic_params, critic_grads):
                 param.grad = grad
-            for params, grads in zip(actor_params, descent_grads):
-                for param, grad in zip(params, grads):
-                    param.grad = grad
             self.policy.critic_optimizer.step()
-            self.policy.actors_optimizer.step()
+            if update_actors:
+                for params, grads in zip(actor_params, descent_grads):
+                    for param, grad in zip(params, grads):
+                        param.grad = grad
+                self.policy.actors_optimizer.step()
+                actor_objectives.append(objective.item())
 
             # Target step (Algorithm 1, 14): Polyak averaging every target_update_interval gradient steps.
-            if self._n_updates % self.target_update_interval == 0:
+            if update_actors and self._n_updates % self.target_update_interval == 0:
                 polyak_update(critic_params, self.policy.critic_target.parameters(), self.tau)
                 polyak_update(self.actors.parameters(), self.policy.actors_target.parameters(), self.tau)
 
             critic_losses.append(critic_loss.item())
-            actor_objectives.append(objective.item())
 
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         self.logger.record("train/critic_loss", float(np.mean(critic_losses)))
-        self.logger.record("train/actor_loss", -float(np.mean(actor_objectives)))
+        if actor_objectives:
+            self.logger.record("train/actor_loss", -float(np.mean(actor_objectives)))
+
+    def _td_target(
+        self, next_obs: th.Tensor, rewards: th.Tensor, dones: th.Tensor, discounts: th.Tensor | float
+    ) -> th.Tensor:
+        """
+        y = r + gamma (1 - done) min_k Q^-_k(o', a'), a' = pi^-(o') plus, with ``target_policy_noise``, clipped
+        Gaussian noise (TD3's target policy smoothing), kept in [-1, 1]. One critic: y = r + gamma (1 - done)
+        Q^-(o', pi^-(o')), the paper's.
+        """
+        with th.no_grad():
+            next_actions = self.policy.target_action(next_obs)
+            if self.target_policy_noise > 0:
+                noise = th.randn_like(next_actions) * self.target_policy_noise
+                next_actions = (next_actions + noise.clamp(-self.target_noise_clip, self.target_noise_clip)).clamp(
+                    -1.0, 1.0
+                )
+            next_q = q_values(self.policy.critic_target, next_obs, next_actions)
+            if len(next_q) > 1:
+                next_q = (th.min(th.cat(next_q, dim=1), dim=1, keepdim=True).values,)
+            return rewards + (1.0 - dones) * discounts * next_q[0]
 
     def _actor_gradients_and_contributions(self, obs: th.Tensor, critic_grads: Sequence[th.Tensor]) -> ActorStep:
         """
@@ -509,8 +556,11 @@ class MADDPG(OffPolicyAlgorithm):
         actions = actions_pi.detach().requires_grad_(True)
         value = self.critic(obs, actions).mean()
         critic_params = list(self.critic.parameters()) if controller.needs_critic_contribution else []
-        # With order 2, dJ/da keeps its graph for the Hessian-vector product.
-        grads = th.autograd.grad(value, [actions, *critic_params], create_graph=self._hessian_term)
+        # With order 2, dJ/da keeps its graph for the Hessian-vector product. J reads only the first of several
+        # critics (CriticEnsemble): dJ/dphi is zero for the others' parameters.
+        grads = th.autograd.grad(
+            value, [actions, *critic_params], create_graph=self._hessian_term, allow_unused=True, materialize_grads=True
+        )
         return ActorObjective(value, actions_pi, actions, grads[0], [g.detach() for g in grads[1:]], actor_caches)
 
     def _descent_gradients(self, objective: ActorObjective) -> list[list[th.Tensor]]:

@@ -10,6 +10,7 @@ from stable_baselines3.common.torch_layers import create_mlp
 from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from torch import nn
 
+from sb3_adama.common.utils import is_integer
 from sb3_adama.envs.layout import AgentLayout, single_agent_layout
 
 # Activations under which an MLP is piecewise linear in its input: its Hessian is zero almost everywhere.
@@ -255,6 +256,35 @@ class JointCritic(nn.Module):
         return self.q_net(th.cat([obs[:, self.obs_start : self.obs_stop], actions], dim=1))
 
 
+class CriticEnsemble(nn.Module):
+    """
+    Several critics trained on the same TD target (TD3's clipped double Q, Fujimoto et al. 2018, with two).
+
+    ``critic(obs, actions)`` is the first critic's Q: the one the actors ascend, and so the one whose update AdaMa's
+    critic contribution measures (the others do not enter J). :meth:`q_values` gives every critic's Q; the TD
+    target takes their minimum.
+
+    :param critics: the critics, each ``critic(obs, actions) -> (batch, 1)``
+    """
+
+    def __init__(self, critics: list[nn.Module]) -> None:
+        super().__init__()
+        self.q_nets = nn.ModuleList(critics)
+
+    def forward(self, obs: th.Tensor, actions: th.Tensor) -> th.Tensor:
+        return self.q_nets[0](obs, actions)
+
+    def q_values(self, obs: th.Tensor, actions: th.Tensor) -> tuple[th.Tensor, ...]:
+        return tuple(q_net(obs, actions) for q_net in self.q_nets)
+
+
+def q_values(critic: nn.Module, obs: th.Tensor, actions: th.Tensor) -> tuple[th.Tensor, ...]:
+    """Every critic's Q: one for a single critic, one per critic of a :class:`CriticEnsemble`."""
+    if isinstance(critic, CriticEnsemble):
+        return critic.q_values(obs, actions)
+    return (critic(obs, actions),)
+
+
 class MADDPGPolicy(BasePolicy):
     """
     Policy of single-critic MADDPG (Lowe et al. 2017, as used by Jiang & Lu, AAMAS 2023): one deterministic
@@ -278,6 +308,9 @@ class MADDPGPolicy(BasePolicy):
     :param optimizer_class: optimizer of actors and critic (``th.optim.SGD`` reproduces the paper)
     :param optimizer_kwargs: extra arguments of the optimizer (not ``lr``)
     :param normalize_images: kept for SB3 compatibility; observations are flat vectors here
+    :param n_critics: critics trained on the TD target (2: TD3's clipped double Q); with more than one,
+        ``critic`` is a :class:`CriticEnsemble`, the target is the minimum of their target Q, the critics share
+        the critic's optimizer and rate l_c, and the actors ascend the first one
     """
 
     actors: nn.ModuleList
@@ -296,6 +329,7 @@ class MADDPGPolicy(BasePolicy):
         optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
         optimizer_kwargs: dict[str, Any] | None = None,
         normalize_images: bool = True,
+        n_critics: int = 1,
     ) -> None:
         super().__init__(
             observation_space,
@@ -305,6 +339,9 @@ class MADDPGPolicy(BasePolicy):
             optimizer_kwargs=optimizer_kwargs,
             squash_output=True,
         )
+        if not is_integer(n_critics) or n_critics < 1:
+            raise ValueError(f"n_critics must be an integer >= 1 (2 for TD3's clipped double Q), got {n_critics!r}.")
+        self.n_critics = int(n_critics)
         if "lr" in self.optimizer_kwargs:
             raise ValueError("Do not pass `lr` in optimizer_kwargs: MADDPG's lr_controller sets every rate.")
         if agent_layout is None:
@@ -337,7 +374,10 @@ class MADDPGPolicy(BasePolicy):
                 self.agent_layout["obs_slices"], self.agent_layout["action_slices"]
             )
         )
-        self.critic = self.make_critic(critic_arch)
+        if self.n_critics == 1:
+            self.critic = self.make_critic(critic_arch)
+        else:
+            self.critic = CriticEnsemble([self.make_critic(critic_arch) for _ in range(self.n_critics)])
         self.actors_target = copy.deepcopy(self.actors)
         self.critic_target = copy.deepcopy(self.critic)
         self.actors_target.requires_grad_(False)
@@ -371,6 +411,7 @@ class MADDPGPolicy(BasePolicy):
                 activation_fn=self.activation_fn,
                 optimizer_class=self.optimizer_class,
                 optimizer_kwargs=self.optimizer_kwargs,
+                n_critics=self.n_critics,
             )
         )
         return data
