@@ -216,3 +216,35 @@ def test_errors_name_the_fix():
     with pytest.raises(ValueError, match="optimizer must be one of"):
         table2_kwargs("maddpg", HALFCHEETAH, "adam")
     assert sb3_adama.envs.mamujoco.INSTALL_HINT == 'pip install -e ".[mujoco]"'
+
+
+@pytest.mark.parametrize("algo", ["maddpg", "dop"])
+def test_the_learning_configs_build_what_they_say_and_train(algo, tmp_path):
+    # zoo_configs/<algo>_mujoco.yml: one gradient step per env step, 256x256 Adam; Ant with TD3's refinements and
+    # Gaussian noise. Read by the experiments runner as it trains them (small buffer and batch for the test).
+    from stable_baselines3.common.noise import NormalActionNoise
+
+    from sb3_adama.experiments import plan_runs
+    from sb3_adama.experiments.config import CONFIG_DIR, with_action_noise
+
+    conf = CONFIG_DIR / f"{algo}_mujoco.yml"
+    small = dict(batch_size=32, buffer_size=2_000, learning_starts=100)
+    specs = plan_runs(
+        algo, [HALFCHEETAH, ANT], {HALFCHEETAH: ["adama_adam"], ANT: ["adam_fixed"]}, [0], tmp_path,
+        conf_file=conf, hyperparams=small, controller_overrides={},
+    )  # fmt: skip
+    algorithm = MADDPG if algo == "maddpg" else DOP
+    for spec in specs:
+        env = make_mamujoco_env(*PAPER_TASKS[spec.env_id], max_episode_steps=50)
+        kwargs = with_action_noise(spec.constructor_kwargs(), env.action_space.shape[0])
+        model = algorithm(env=env, seed=0, device="cpu", **kwargs)
+        assert model.policy.optimizer_class is th.optim.Adam and model.policy.net_arch == [256, 256]
+        assert model.train_freq.frequency == 1 and model.tau == 0.005 and model.batch_size == 32
+        if spec.env_id == ANT:
+            assert model.policy.n_critics == 2 and (model.policy_delay, model.target_policy_noise) == (2, 0.2)
+            assert isinstance(model.action_noise, NormalActionNoise) and model.exploration_final_eps == 0.0
+            assert model.lr_controller.critic_lr == pytest.approx(1e-3)
+        else:
+            assert model.policy.n_critics == 1 and model.action_noise is None
+        model.learn(160)
+        assert all(th.isfinite(p).all() for p in model.policy.parameters())

@@ -13,6 +13,7 @@
 #   bash docs/results/run_study.sh m           # predator-prey, m = 40, 50, 60, auto
 #   bash docs/results/run_study.sh spread      # mpe2 simple spread (N=3, 25 steps), 400k frames, 5 seeds
 #   bash docs/results/run_study.sh mujoco      # HalfCheetah 2x3 and Ant 4x2: MADDPG and DOP x AdaMa, SGD, RMSprop
+#   bash docs/results/run_study.sh mujoco_learn  # the learning configs (zoo_configs/*_mujoco.yml), 3e5 steps, 3 seeds
 #   bash docs/results/run_study.sh l2          # a diagnostic: AdaMa with the budget l = 0.02 instead of 0.01
 #   bash docs/results/run_study.sh collect     # the figures and tables of docs/RESULTS.md from the finished runs
 #   bash docs/results/run_study.sh save        # copy what resumes the study (all but tb/ and models) to docs/results/raw
@@ -107,6 +108,22 @@ balance)
         $PY -m sb3_adama.experiments run --env "$env" --conf-file "$CONF" --methods "$BALANCE_METHODS" --seeds 2 \
             $(budget "$env") "${NENVS[@]}" --hyperparams "$EXPLORE" --output "$OUT/balance" --no-save-model \
             --no-progress-bar --workers "${WORKERS:-2}"
+    done
+    ;;
+mujoco_learn)
+    # Issue 16: MaMuJoCo at the learning configs (zoo_configs/<algo>_mujoco.yml: one gradient step per env step,
+    # 256x256 Adam; Ant with TD3's refinements), 3e5 steps, 3 seeds (SEEDS=), 10 evaluation episodes every 1e4
+    # steps, a checkpoint every 5e4: MADDPG with the default controller (AdaMa on Adam, l = 2e-3) and with fixed
+    # Adam, DOP with the default controller. A run is 1 to 4 hours on one core (docs/BENCHMARKS.md).
+    for env in sb3_adama/HalfCheetah-2x3-v0 sb3_adama/Ant-4x2-v0; do
+        common=(--env "$env" --seeds "${SEEDS:-3}" --eval-freq 10000 --eval-episodes 10 --checkpoint-freq 50000
+                --output "$OUT/mujoco_learn" --no-save-model --no-progress-bar --workers "${WORKERS:-2}")
+        $PY -m sb3_adama.experiments run --algo maddpg --conf-file zoo_configs/maddpg_mujoco.yml "${common[@]}" \
+            --methods adama_adam --controller l=0.002
+        $PY -m sb3_adama.experiments run --algo maddpg --conf-file zoo_configs/maddpg_mujoco.yml "${common[@]}" \
+            --methods adam_fixed
+        $PY -m sb3_adama.experiments run --algo dop --conf-file zoo_configs/dop_mujoco.yml "${common[@]}" \
+            --methods adama_adam --controller l=0.002
     done
     ;;
 mpe)
