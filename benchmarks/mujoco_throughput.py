@@ -4,7 +4,7 @@
     python benchmarks/mujoco_throughput.py --quick        # 1,500
     python benchmarks/mujoco_throughput.py --docs docs/BENCHMARKS.md
 
-Two settings per algorithm and robot:
+Three settings per algorithm and robot:
 
 - "Table 2": the paper's (``table2_kwargs``: batch 1024, 64x64 networks, one gradient step per 1000-step episode,
   AdaMa on SGD);

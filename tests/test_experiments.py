@@ -239,6 +239,7 @@ def test_gaussian_action_noise_from_a_config_as_rl_zoo_reads_it(tmp_path):
     # Wrong settings are said when the runs are planned, before anything trains.
     for bad, message in (
         ({"noise_type": "gauss", "noise_std": 0.1}, "noise_type must be one of"),
+        ({"noise_type": "ornstein-uhlenbeck", "noise_std": 0.1}, "restart an Ornstein-Uhlenbeck process"),
         ({"noise_type": "normal"}, "needs noise_std"),
         ({"noise_std": 0.1}, "without noise_type"),
     ):

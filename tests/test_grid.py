@@ -219,3 +219,29 @@ def test_write_fixed_rates_needs_the_one_line_mapping(tmp_path):
         write_fixed_rates(config, GT, 0.001, 0.002, "note")
     with pytest.raises(ValueError, match="no entry"):
         write_fixed_rates(config, "sb3_adama/Clustering-v0", 0.001, 0.002, "note")
+
+
+def test_a_worker_of_the_command_killed_mid_trial_is_replaced_and_the_grid_finishes(tmp_path):
+    import psutil
+
+    process = subprocess.Popen(
+        grid_command(tmp_path, "--workers", "2"), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
+    try:
+        lines = []
+        while sum("started" in line for line in lines) < 2:  # both workers are training a trial
+            lines.append(process.stdout.readline())
+            assert lines[-1] or process.poll() is None, "".join(lines) + process.stderr.read()
+        workers = [c for c in psutil.Process(process.pid).children() if "spawn_main" in " ".join(c.cmdline())]
+        workers[0].kill()  # as the kernel's out-of-memory killer would
+        out, err = process.communicate(timeout=600)
+    finally:
+        if process.poll() is None:
+            process.kill()
+    assert process.returncode == 0, err
+    assert "a grid worker died" in err and "starting 2 new workers" in err
+    study = optuna.load_study(study_name=STUDY, storage=make_storage(f"sqlite:///{tmp_path / 'optuna.db'}"))
+    complete = [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
+    assert sorted((t.params["critic_lr"], t.params["actor_lr_norm"]) for t in complete) == [
+        (0.004, 0.002), (0.004, 0.004), (0.008, 0.002), (0.008, 0.004)
+    ]  # fmt: skip

@@ -198,6 +198,11 @@ def test_table2_values_and_baseline_rates():
     # table2_kwargs hands out copies.
     table2_kwargs("maddpg", ANT)["policy_kwargs"]["optimizer_class"] = th.optim.Adam
     assert TABLE2["maddpg"][ANT]["policy_kwargs"]["optimizer_class"] is th.optim.SGD
+    # So does TABLE2 (SB3 fills in the policy_kwargs it is given: a second model must not see the first's layout).
+    from sb3_adama.envs import mamujoco
+
+    mamujoco.TABLE2["maddpg"][ANT]["policy_kwargs"]["agent_layout"] = "from another env"
+    assert "agent_layout" not in mamujoco.TABLE2["maddpg"][ANT]["policy_kwargs"]
 
 
 def test_errors_name_the_fix():

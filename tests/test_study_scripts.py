@@ -78,17 +78,17 @@ def test_the_budget_sweeps_worst_case_loss(tmp_path):
     assert robustness.worst_case({0.01: -30.0}, -21.61)[3] is None and robustness.worst_case({1: 0.0}, None)[3] is None
     # A diverged run (NaN return) counts at the random floor, and is counted.
     assert robustness.scored([-12.0, math.nan], floors["GT"]) == ([-12.0, -21.61], 1)
-    values, diverged = robustness.scored([math.nan], None)
-    assert math.isnan(values[0]) and diverged == 1
+    assert robustness.scored([math.nan, -3.0], None) == ([-math.inf, -3.0], 1)  # no floor: the worst case says so
 
 
 def test_the_tuning_free_goal_counts_tasks_within_one_standard_error(tmp_path, capsys):
     goal = load("goal")
     header = "algo,env,method,seed,timesteps,episodes,n_updates,final_mean_return,final_std_return,best_mean_return,"
-    gt, cn = "sb3_adama/GoingTogether-v0", "sb3_adama/CooperativeNavigation-v0"
+    gt, cn, pp = "sb3_adama/GoingTogether-v0", "sb3_adama/CooperativeNavigation-v0", "sb3_adama/PredatorPrey-v0"
     runs = [
         (gt, "default", [-13.0, -13.2]), (gt, "sgd", [-12.9, -13.1]), (gt, "adam", [-14.0, -14.0]),  # 0.1 below: yes
         (cn, "default", [-7.5, -7.5]), (cn, "sgd", [-7.0, -7.0]), (cn, "adam", [-7.2, -7.2]),  # 0.3 below: no
+        (pp, "default", [3.0, 3.0]), (pp, "sgd", [1.0, 1.0]),  # grid-tuned Adam not finished there: incomplete
     ]  # fmt: skip
     rows = [f"maddpg,{env},{m},{k},1,1,1,{r},0,0,1" for env, m, returns in runs for k, r in enumerate(returns)]
     (tmp_path / "summary.csv").write_text(header + "wall_time_s\n" + "\n".join(rows) + "\n")
@@ -98,7 +98,8 @@ def test_the_tuning_free_goal_counts_tasks_within_one_standard_error(tmp_path, c
     out = capsys.readouterr().out
     assert "| GT | -13.00 ± 0.10 (2) | -14.00 ± 0.00 (2) | -13.10 ± 0.10 (2), yes |" in out
     assert "| CN | -7.00 ± 0.00 (2) | -7.20 ± 0.00 (2) | -7.50 ± 0.00 (2), no |" in out
-    assert "best baseline in 1 of 2 tasks" in out
+    assert "| PP | 1.00 ± 0.00 (2) | – | 3.00 ± 0.00 (2), incomplete |" in out
+    assert "best baseline in 1 of 3 tasks (1 incomplete" in out
     # A diverged candidate run fails its task whatever its other seeds reach.
     cells = {cell.method: cell for cell in goal.load_cells([tmp_path]) if cell.env == gt}
     diverged = goal.Cell(**{**cells["default"].__dict__, "returns": (math.nan, 0.0)})

@@ -27,17 +27,17 @@ def batch(model, size=32, seed=0):
 
 def test_the_td_target_takes_the_least_of_the_target_critics():
     model = make(n_critics=2)
-    assert isinstance(model.critic, CriticEnsemble) and len(model.critic.q_nets) == 2
+    assert isinstance(model.critic, CriticEnsemble) and len(model.critic.critics) == 2
     obs, rewards, dones = batch(model)
     with th.no_grad():
-        model.policy.critic_target.q_nets[1].q_net[-1].bias.add_(-5.0)  # the second target critic is lower
+        model.policy.critic_target.critics[1].q_net[-1].bias.add_(-5.0)  # the second target critic is lower
         actions = model.policy.target_action(obs)
-        q1, q2 = (q(obs, actions) for q in model.policy.critic_target.q_nets)
+        q1, q2 = (q(obs, actions) for q in model.policy.critic_target.critics)
     expected = rewards + model.gamma * th.minimum(q1, q2)
     assert th.equal(model._td_target(obs, rewards, dones, model.gamma), expected)
     assert th.equal(q2, th.minimum(q1, q2))  # the shift made the second the least everywhere
     # The actors ascend the first critic: critic(obs, a) is Q_1.
-    assert th.equal(model.critic(obs, actions), model.critic.q_nets[0](obs, actions))
+    assert th.equal(model.critic(obs, actions), model.critic.critics[0](obs, actions))
 
 
 def test_target_policy_smoothing_adds_clipped_noise_and_stays_in_bounds():

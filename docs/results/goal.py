@@ -11,7 +11,10 @@ case over the l sweep loses at most a third of what fixed Adam's loses.
 
 ``LABEL=FOLDER:METHOD`` names the runs of one method in an ``experiments run`` output folder (its summary.csv).
 "Within one standard error": the candidate's mean is at least the best baseline's mean less the standard error of
-their difference, ``sqrt(se_candidate² + se_best²)``. A diverged run (NaN return) makes its method fail that task.
+their difference, ``sqrt(se_candidate² + se_best²)`` (a single seed has no error bar: it counts as 0, and the
+cell's seed count shows it). A diverged run (NaN return) makes its method fail that task; a diverged baseline is
+no better than the others, so the best is taken among those that did not diverge. A task where a baseline or the
+candidate has no finished run is "incomplete" and not met: the count is over every task any input holds.
 The sweep part prints, per task, each method's worst-case loss over the budgets (best mean less worst mean, a
 diverged run counted at the random floor) against fixed Adam's, and whether it is at most a third of it.
 """
@@ -48,7 +51,15 @@ def parse_runs(text: str) -> tuple[str, pathlib.Path, str]:
 
 def cells_of(label: str, folder: pathlib.Path, method: str) -> dict[str, Cell]:
     """env -> the finished runs of ``method`` in ``folder``."""
-    return {cell.env: cell for cell in load_cells([folder], methods=[method])}
+    cells = load_cells([folder], methods=[method])
+    if not cells:
+        raise ValueError(f"{label}: no finished run of the method {method!r} in {folder}.")
+    algos = sorted({cell.algo for cell in cells})
+    if len(algos) > 1:
+        raise ValueError(
+            f"{label}: {folder} holds {method!r} runs of several algorithms ({algos}): give one folder each."
+        )
+    return {cell.env: cell for cell in cells}
 
 
 def within(candidate: Cell, best: Cell) -> bool:
@@ -77,25 +88,28 @@ def goal_table(candidates: dict[str, dict[str, Cell]], baselines: dict[str, dict
         "|---|" + "---:|" * (len(baselines) + len(candidates)),
     ]  # fmt: skip
     met = dict.fromkeys(candidates, 0)
-    compared = dict.fromkeys(candidates, 0)
+    incomplete = dict.fromkeys(candidates, 0)
     for env in envs:
+        complete = all(env in cells for cells in baselines.values())
         present = [cells[env] for cells in baselines.values() if env in cells and not cells[env].n_diverged]
         best = max(present, key=lambda cell: cell.mean, default=None)
         row = [_fmt(cells.get(env)) for cells in baselines.values()]
         for name, cells in candidates.items():
             cell = cells.get(env)
-            if cell is None or best is None:
-                row.append(_fmt(cell))
+            if cell is None or not complete:
+                incomplete[name] += 1
+                row.append(f"{_fmt(cell)}, incomplete")
                 continue
-            compared[name] += 1
-            ok = within(cell, best)
+            ok = best is None or within(cell, best)  # every baseline diverged: not diverging is above them
             met[name] += ok
             row.append(f"{_fmt(cell)}, {'yes' if ok else 'no'}")
         lines.append(f"| {env_label(env)} | " + " | ".join(row) + " |")
     lines.append("")
     for name in candidates:
-        lines.append(f"- {name}: within one standard error of, or above, the best baseline in {met[name]} of "
-                     f"{compared[name]} tasks (the goal: at least 4 of 5).")  # fmt: skip
+        lines.append(
+            f"- {name}: within one standard error of, or above, the best baseline in {met[name]} of {len(envs)} "
+            f"tasks ({incomplete[name]} incomplete; the goal: at least 4 of 5)."
+        )
     return lines
 
 
@@ -110,22 +124,23 @@ def sweep_table(sweep_dir: pathlib.Path, methods: list[str], fixed: str) -> list
         "|---|---:|---:|" + "---:|" * len(methods),
     ]
 
-    def loss(env: str, method: str) -> tuple[float, int] | None:
-        """The method's worst-case loss over the sweep in task ``env``, and over how many budgets."""
+    def loss(env: str, method: str) -> tuple[float, frozenset[float]] | None:
+        """The method's worst-case loss over the sweep in task ``env``, and the budgets it is over."""
         per_l = sweep.get((env, method))
         if not per_l:
             return None
         floor = floors.get(env_label(env))
         means = {b: robustness.mean_se(robustness.scored(v, floor)[0])[0] for b, v in per_l.items()}
-        return robustness.worst_case(means, floor)[2], len(means)
+        return robustness.worst_case(means, floor)[2], frozenset(means)
 
     for env in envs:
         reference = loss(env, fixed)
-        row = [f"{reference[1]}" if reference else "–", f"{reference[0]:.2f}" if reference else "–"]
+        row = [f"{len(reference[1])}" if reference else "–", f"{reference[0]:.2f}" if reference else "–"]
         for method in methods:
             own = loss(env, method)
             if own is None or reference is None or own[1] != reference[1]:
-                row.append("–" if own is None else f"{own[0]:.2f} ({own[1]} budgets)")
+                # Not over the same budgets as fixed Adam: no ratio (the sweep is not complete there).
+                row.append("–" if own is None else f"{own[0]:.2f} (over {len(own[1])} budgets), incomplete")
                 continue
             ratio = own[0] / reference[0] if reference[0] > 0 else math.inf if own[0] > 0 else 0.0
             row.append(f"{own[0]:.2f}, {ratio:.2f}, {'yes' if ratio <= 1 / 3 else 'no'}")

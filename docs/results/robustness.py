@@ -60,11 +60,13 @@ def random_floor(path: pathlib.Path = RANDOM_TABLE) -> dict[str, float]:
 
 
 def scored(values: list[float], floor: float | None) -> tuple[list[float], int]:
-    """The returns with a diverged run's NaN counted at the random floor, and how many diverged."""
+    """
+    The returns with a diverged run's NaN counted at the random floor (at -inf where the task has none, so that
+    the worst case says so), and how many diverged.
+    """
     diverged = sum(not math.isfinite(v) for v in values)
-    if floor is None:
-        return values, diverged
-    return [v if math.isfinite(v) else floor for v in values], diverged
+    stand_in = -math.inf if floor is None else floor
+    return [v if math.isfinite(v) else stand_in for v in values], diverged
 
 
 def worst_case(means: dict[float, float], floor: float | None) -> tuple[float, float, float, float | None]:

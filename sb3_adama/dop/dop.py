@@ -55,7 +55,7 @@ class DOP(MADDPG):
     def _setup_model(self) -> None:
         super()._setup_model()
         critic = self.policy.critic
-        critics = critic.q_nets if isinstance(critic, CriticEnsemble) else [critic]  # several: TD3's twin critics
+        critics = critic.critics if isinstance(critic, CriticEnsemble) else [critic]  # several: TD3's twin critics
         if not all(isinstance(q, DecomposedCritic) for q in critics):
             raise ValueError(
                 f"DOP needs a policy with DOP's decomposed critic, got {type(self.policy).__name__} whose critic is "

@@ -228,12 +228,13 @@ def __getattr__(name: str) -> Any:
     ``TABLE2``: the paper's Table 2 and Section 4.6 as constructor arguments, ``TABLE2[algo][env_id]`` with ``algo``
     in ``("maddpg", "dop")``: ``MADDPG("MlpPolicy", env_id, **TABLE2["maddpg"][env_id])`` is AdaMa on SGD. It is
     read from the rl-zoo configs (``zoo_configs/maddpg.yml``, ``zoo_configs/dop.yml``: the one source) when first
-    asked for, so that importing this module needs no YAML reader. Use :func:`table2_kwargs` for the paper's SGD and
-    RMSprop baselines. The paper gives neither ``learning_starts`` nor the RMSprop rates: ``learning_starts`` is the
-    configs' (one batch), and RMSprop gets SGD's rates.
+    asked for, so that importing this module needs no YAML reader; every access gives a fresh copy. Use
+    :func:`table2_kwargs` for the paper's SGD and RMSprop baselines. The paper gives neither ``learning_starts`` nor
+    the RMSprop rates: ``learning_starts`` is the configs' (one batch), and RMSprop gets SGD's rates.
     """
     if name == "TABLE2":
-        return _table2()
+        # A fresh copy at every access: SB3 fills in the dicts it is given (policy_kwargs' agent_layout).
+        return copy.deepcopy(_table2())
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 

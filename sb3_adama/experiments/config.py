@@ -31,7 +31,9 @@ CONFIG_DIR = pathlib.Path(__file__).resolve().parents[1] / "zoo_configs"
 ALGORITHMS = ("maddpg", "dop")
 # rl-zoo keys the experiment runner cannot honour (they wrap or normalise the env in ways it does not replicate).
 _UNSUPPORTED_KEYS = ("normalize", "env_wrapper", "vec_env_wrapper", "frame_stack", "monitor_kwargs")
-NOISE_TYPES = ("normal", "ornstein-uhlenbeck")
+# Gaussian only: SB3 restarts an Ornstein-Uhlenbeck process at every learn() call, which a run continued from its
+# checkpoints makes (so its results would depend on where the checkpoints fall).
+NOISE_TYPES = ("normal",)
 
 
 def _require_yaml() -> Any:
@@ -131,9 +133,10 @@ def split_entry(entry: dict[str, Any]) -> EntrySettings:
 
 def with_action_noise(model_kwargs: dict[str, Any], n_actions: int) -> dict[str, Any]:
     """
-    rl-zoo's ``noise_type`` (``normal`` or ``ornstein-uhlenbeck``) and ``noise_std`` as the algorithm's
-    ``action_noise``: zero-mean noise of that standard deviation on every action dimension (actions scaled to
-    [-1, 1]), added to the exploration action at every step; a copy of ``model_kwargs`` without them.
+    rl-zoo's ``noise_type: normal`` and ``noise_std`` as the algorithm's ``action_noise``: zero-mean Gaussian noise of
+    that standard deviation on every action dimension (actions scaled to [-1, 1]), added to the exploration action
+    at every step; a copy of ``model_kwargs`` without them. (rl-zoo's ``ornstein-uhlenbeck`` is refused: SB3
+    restarts that process at every ``learn()`` call, so checkpointed runs would change their results.)
     """
     kwargs = dict(model_kwargs)
     noise_type, noise_std = kwargs.pop("noise_type", None), kwargs.pop("noise_std", None)
@@ -142,15 +145,17 @@ def with_action_noise(model_kwargs: dict[str, Any], n_actions: int) -> dict[str,
             raise ValueError("noise_std is given without noise_type: add noise_type: normal (or ornstein-uhlenbeck).")
         return kwargs
     if noise_type not in NOISE_TYPES:
-        raise ValueError(f"noise_type must be one of {NOISE_TYPES}, got {noise_type!r}.")
+        raise ValueError(
+            f"noise_type must be one of {NOISE_TYPES}, got {noise_type!r} (the experiments runner's checkpoints would "
+            "restart an Ornstein-Uhlenbeck process; train such an entry with `python -m sb3_adama.zoo train`)."
+        )
     if "action_noise" in kwargs:
         raise ValueError("Give either noise_type and noise_std or action_noise, not both.")
     if noise_std is None or not isinstance(noise_std, (int, float)) or not math.isfinite(noise_std) or noise_std < 0:
         raise ValueError(f"noise_type {noise_type!r} needs noise_std, a number >= 0 (0.1, say), got {noise_std!r}.")
-    from stable_baselines3.common.noise import NormalActionNoise, OrnsteinUhlenbeckActionNoise
+    from stable_baselines3.common.noise import NormalActionNoise
 
-    noise_class = NormalActionNoise if noise_type == "normal" else OrnsteinUhlenbeckActionNoise
-    kwargs["action_noise"] = noise_class(mean=np.zeros(n_actions), sigma=float(noise_std) * np.ones(n_actions))
+    kwargs["action_noise"] = NormalActionNoise(mean=np.zeros(n_actions), sigma=float(noise_std) * np.ones(n_actions))
     return kwargs
 
 

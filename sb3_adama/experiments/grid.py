@@ -25,6 +25,7 @@ import sys
 import time
 import warnings
 from collections.abc import Sequence
+from concurrent.futures.process import BrokenProcessPool
 from typing import Any
 
 from sb3_adama.common.utils import optional_import
@@ -371,18 +372,33 @@ def run_grid(search: GridSearch, workers: int = 1, progress_bar: bool = True) ->
     study = open_study(search, heartbeat=False)
     bar = tqdm(total=len(search.points), unit="pair", desc=search.study_name, disable=not progress_bar, file=sys.stderr)
     threads = max(1, available_cores() // workers)
+    restarts = 0
     try:
-        # `kill <pid>` stops the workers too, as Ctrl-C does.
-        with sigterm_as_interrupt(), worker_pool(workers, threads) as pool:
-            futures = [pool.submit(_work_quietly, search) for _ in range(workers)]
-            while not all(future.done() for future in futures):
-                concurrent.futures.wait(futures, timeout=2.0)
-                bar.update(len(grid_status(study, search.points).complete) - bar.n)
+        while True:
+            # `kill <pid>` stops the workers too, as Ctrl-C does.
+            with sigterm_as_interrupt(), worker_pool(workers, threads) as pool:
+                futures = [pool.submit(_work_quietly, search) for _ in range(workers)]
+                while not all(future.done() for future in futures):
+                    concurrent.futures.wait(futures, timeout=2.0)
+                    bar.update(len(grid_status(study, search.points).complete) - bar.n)
+            errors = [future.exception() for future in futures if future.exception() is not None]
+            broken = [error for error in errors if isinstance(error, BrokenProcessPool)]
+            if not broken or grid_status(study, search.points).finished or restarts >= search.max_retry:
+                break
+            # A worker died (killed, out of memory) and took the pool with it: the others' trials stopped too. Their
+            # trials go stale and are trained again (their runs continue from their checkpoints) by new workers.
+            restarts += 1
+            print(
+                f"a grid worker died ({broken[0]}); starting {workers} new workers ({restarts} of at most "
+                f"{search.max_retry} restarts)",
+                file=sys.stderr,
+                flush=True,
+            )
     finally:
         bar.close()
-    errors = [future.exception() for future in futures if future.exception() is not None]
     if errors:
-        reasons = "; ".join(f"{type(error).__name__}: {error}" for error in errors)
+        unique = {f"{type(error).__name__}: {error}": error for error in errors}  # one line per distinct error
+        reasons = "; ".join(unique)
         raise RuntimeError(f"{len(errors)} grid worker(s) failed ({reasons}); rerun the command to resume.")
     return grid_status(study, search.points)
 

@@ -107,19 +107,30 @@ def worker_pool(
     submitted work; leaving it by an exception (Ctrl-C, SIGTERM within :func:`sigterm_as_interrupt`, an error)
     cancels what has not started and stops the workers instead of waiting for them.
     """
-    # Spawned processes inherit the environment: their BLAS and OpenMP read it before any code of ours runs.
-    for variable in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+    # Spawned processes inherit the environment: their BLAS and OpenMP read it before any code of ours runs. The
+    # parent's own values come back when the pool is done.
+    variables = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
+    saved = {variable: os.environ.get(variable) for variable in variables}
+    for variable in variables:
         os.environ.setdefault(variable, str(threads))
-    with concurrent.futures.ProcessPoolExecutor(
-        max_workers=workers,
-        mp_context=SPAWN,
-        initializer=_start_pool_worker,
-        initargs=(os.getpid(), threads, initializer, initargs),
-    ) as pool:
-        try:
-            yield pool
-        except BaseException:
-            terminate_workers(pool)  # first: shutting down forgets the pool's processes
-            pool.shutdown(wait=False, cancel_futures=True)
-            raise
-
+    try:
+        with concurrent.futures.ProcessPoolExecutor(
+            max_workers=workers,
+            mp_context=SPAWN,
+            initializer=_start_pool_worker,
+            initargs=(os.getpid(), threads, initializer, initargs),
+        ) as pool:
+            try:
+                yield pool
+            except BaseException:
+                try:
+                    terminate_workers(pool)  # first: shutting down forgets the pool's processes
+                finally:
+                    pool.shutdown(wait=False, cancel_futures=True)
+                raise
+    finally:
+        for variable, value in saved.items():
+            if value is None:
+                os.environ.pop(variable, None)
+            else:
+                os.environ[variable] = value

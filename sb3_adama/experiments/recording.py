@@ -11,6 +11,7 @@ import json
 import os
 import pathlib
 import time
+import uuid
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -165,8 +166,13 @@ class ProgressReporter(BaseCallback):
         return records[-1]["mean_return"] if records else None
 
 
+def _temporary(path: pathlib.Path) -> pathlib.Path:
+    """A fresh file beside ``path``: commands sharing an output folder (one per core) never write the same one."""
+    return path.with_name(f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp")
+
+
 def write_atomic(path: pathlib.Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
+    tmp = _temporary(path)
     tmp.write_text(text)
     os.replace(tmp, path)
 
@@ -198,7 +204,7 @@ def collect_results(output: str | pathlib.Path) -> tuple[pathlib.Path, pathlib.P
 
 
 def _write_csv(path: pathlib.Path, fields: Sequence[str], rows: list[dict[str, Any]]) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
+    tmp = _temporary(path)
     with tmp.open("w", newline="") as file:
         writer = csv.DictWriter(file, fieldnames=fields, extrasaction="ignore")
         writer.writeheader()

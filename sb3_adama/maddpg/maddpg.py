@@ -57,6 +57,10 @@ class ActorStep(NamedTuple):
     actor_contributions: np.ndarray | None
 
 
+def _is_number(value: Any) -> bool:
+    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
+
+
 def _group_dots(xs: Sequence[Sequence[th.Tensor]], ys: Sequence[Sequence[th.Tensor]]) -> np.ndarray:
     """<x_k, y_k> for each pair of parameter lists, with one synchronisation for all of them."""
     dots = [
@@ -105,7 +109,8 @@ class MADDPG(OffPolicyAlgorithm):
     :param action_noise: extra action noise added after the eps-mixture (none by default; SB3's
         ``NormalActionNoise`` is Gaussian exploration, for which set the eps to 0)
     :param policy_delay: update the actors (and the targets) every this many critic updates (TD3: 2); the
-        learning-rate controller steps with the actors, so l_c stays as last set in between
+        learning-rate controller steps with the actors, so l_c stays as last set in between. The targets then
+        update at the updates that are multiples of both ``policy_delay`` and ``target_update_interval``
     :param target_policy_noise: std of the Gaussian noise added to the target actions of the TD target (TD3's
         target policy smoothing: 0.2); 0 adds none
     :param target_noise_clip: the target noise is clipped to [-target_noise_clip, target_noise_clip]
@@ -177,9 +182,9 @@ class MADDPG(OffPolicyAlgorithm):
             raise ValueError(f"exploration_episodes must be >= 0, got {exploration_episodes}.")
         if not is_integer(policy_delay) or policy_delay < 1:
             raise ValueError(f"policy_delay must be an integer >= 1 (TD3: 2), got {policy_delay!r}.")
-        if not np.isfinite(target_policy_noise) or target_policy_noise < 0:
+        if not _is_number(target_policy_noise) or not np.isfinite(target_policy_noise) or target_policy_noise < 0:
             raise ValueError(f"target_policy_noise must be >= 0 (TD3: 0.2; 0 for none), got {target_policy_noise!r}.")
-        if not np.isfinite(target_noise_clip) or target_noise_clip <= 0:
+        if not _is_number(target_noise_clip) or not np.isfinite(target_noise_clip) or target_noise_clip <= 0:
             raise ValueError(f"target_noise_clip must be > 0 (TD3: 0.5), got {target_noise_clip!r}.")
         super().__init__(
             policy,

@@ -269,13 +269,13 @@ class CriticEnsemble(nn.Module):
 
     def __init__(self, critics: list[nn.Module]) -> None:
         super().__init__()
-        self.q_nets = nn.ModuleList(critics)
+        self.critics = nn.ModuleList(critics)
 
     def forward(self, obs: th.Tensor, actions: th.Tensor) -> th.Tensor:
-        return self.q_nets[0](obs, actions)
+        return self.critics[0](obs, actions)
 
     def q_values(self, obs: th.Tensor, actions: th.Tensor) -> tuple[th.Tensor, ...]:
-        return tuple(q_net(obs, actions) for q_net in self.q_nets)
+        return tuple(critic(obs, actions) for critic in self.critics)
 
 
 def q_values(critic: nn.Module, obs: th.Tensor, actions: th.Tensor) -> tuple[th.Tensor, ...]:
