@@ -27,15 +27,21 @@ def loop_actions(policy, obs: th.Tensor) -> th.Tensor:
 @pytest.mark.parametrize("layout", list(LAYOUTS))
 @pytest.mark.parametrize("dtype", [th.float64, th.float32])
 @pytest.mark.parametrize("batch", [1, 5, 1024])
-def test_batched_actions_are_the_loops(layout, dtype, batch):
-    policy = model_for(layout).policy.to(dtype)
+@pytest.mark.parametrize("net_arch", [[64, 64], [4]], ids=["64x64", "4"])
+def test_batched_actions_are_the_loops(layout, dtype, batch, net_arch):
+    # Products on both sides of SMALL_PRODUCT: 64x64 layers at batch 1 and tiny ones at batch 1024 are batched,
+    # tiny ones at batch 1 or 5 and every padded one are per agent in float64.
+    policy = model_for(layout, policy_kwargs=dict(net_arch=net_arch)).policy.to(dtype)
     assert isinstance(policy.__dict__.get("_batched_actors"), (BatchedActors, type(None)))
     obs = th.randn(batch, policy.observation_space.shape[0], dtype=dtype, generator=th.Generator().manual_seed(1))
     batched, loop = policy.act(obs), loop_actions(policy, obs)
     assert batched.dtype == dtype and batched.shape == loop.shape
-    # The same terms summed in another order by the batched matrix product: a few units in the last place.
-    eps = th.finfo(dtype).eps
-    assert th.allclose(batched, loop, rtol=8 * eps, atol=8 * eps), (batched - loop).abs().max()
+    if dtype == th.float64:
+        assert th.equal(batched, loop), (batched - loop).abs().max()
+    else:
+        # The same terms, summed in another order where sizes are padded or small: float32 rounding.
+        eps = th.finfo(dtype).eps
+        assert th.allclose(batched, loop, rtol=8 * eps, atol=8 * eps), (batched - loop).abs().max()
     assert isinstance(policy.__dict__["_batched_actors"], BatchedActors)
 
 

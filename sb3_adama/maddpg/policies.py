@@ -102,6 +102,12 @@ ELEMENTWISE_ACTIVATIONS = (
 )  # fmt: skip
 
 
+# Below this many multiply-adds per matrix, torch's CPU baddbmm sums in a loop of its own instead of calling BLAS
+# once per matrix as nn.Linear does (aten/src/ATen/native/LinearAlgebra.cpp, bmm_out_or_baddbmm_): another
+# summation order. tests/test_batched_actors.py checks the float64 actions bit for bit on both sides of it.
+SMALL_PRODUCT = 400
+
+
 class BatchedActors:
     """
     Every actor in one batched forward, for acting (``predict``, exploration, evaluation): one ``baddbmm`` per layer
@@ -112,9 +118,14 @@ class BatchedActors:
     version counters, so nothing has to remember to refresh them). Agents whose observation or action sizes differ
     are batched too: inputs are zero-padded to the largest observation, weights to the largest layer (zero rows and
     columns), and each agent's action is sliced out. A padded unit's pre-activation is 0 and its outgoing weights are
-    0, so no padding reaches a real output; the actions are the loop's up to the summation order of the matrix
-    products (torch's batched kernel and its per-matrix one add the same terms in another order: a few units in the
-    last place).
+    0, so no padding reaches a real output.
+
+    In float64 the actions are the loop's bit for bit: a layer's batched product is one ``baddbmm`` only where torch
+    computes it matrix by matrix with the BLAS call ``nn.Linear`` makes (on the CPU, every agent's layer of one shape,
+    at least ``SMALL_PRODUCT`` multiply-adds); elsewhere (a smaller product, which torch sums in its own loop; padded
+    sizes, with which BLAS picks another kernel; another device) each agent's product is its own ``addmm`` at its own
+    sizes, still without the module calls. In lower precision every layer is one ``baddbmm``: the same terms, summed
+    in another order where sizes are padded or small (float32 rounding, a few units in the last place).
 
     :param actors: the actors (:class:`Actor`, or any ``nn.Sequential`` of ``nn.Linear`` and elementwise activations
         under ``mu``), all with the same layer kinds in the same order
@@ -173,7 +184,9 @@ class BatchedActors:
                     weight[i, : linear.out_features, : linear.in_features] = linear.weight.detach()
                     if linear.bias is not None:
                         bias[i, 0, : linear.out_features] = linear.bias.detach()
-                self._steps.append(("linear", (bias, weight.transpose(1, 2))))
+                sizes = [(linear.in_features, linear.out_features) for linear in linears]
+                equal = len(set(sizes)) == 1
+                self._steps.append(("linear", (bias, weight.transpose(1, 2), sizes, equal)))
             else:
                 # Elementwise, and the same module kind for every agent; parametrised ones (PReLU, one weight)
                 # need each agent's own copy.
@@ -216,14 +229,29 @@ class BatchedActors:
                 x = (obs[:, self._obs_index] * self._obs_mask).transpose(0, 1)
             for kind, step in self._steps:
                 if kind == "linear":
-                    bias, weight = step
-                    x = th.baddbmm(bias, x, weight)
+                    x = self._linear(x, *step)
                 elif kind == "shared":
                     x = step(x)
                 else:
                     x = th.stack([layer(x[i]) for i, layer in enumerate(step)])
             joint = x.transpose(0, 1).reshape(batch, n * self._out_size)
             return joint if self._equal_actions else joint[:, self._action_index]
+
+    @staticmethod
+    def _linear(
+        x: th.Tensor, bias: th.Tensor, weight: th.Tensor, sizes: list[tuple[int, int]], equal: bool
+    ) -> th.Tensor:
+        """One layer for every agent: ``x`` (agents, batch, in) to (agents, batch, out)."""
+        in_size, out_size = weight.shape[1:]
+        exact_batched = equal and x.device.type == "cpu" and x.shape[1] * in_size * out_size >= SMALL_PRODUCT
+        if x.dtype != th.float64 or exact_batched:
+            return th.baddbmm(bias, x, weight)
+        if equal:
+            return th.stack([th.addmm(bias[i, 0], x[i], weight[i]) for i in range(len(sizes))])
+        out = x.new_zeros((len(sizes), x.shape[1], out_size))
+        for i, (n_in, n_out) in enumerate(sizes):
+            out[i, :, :n_out] = th.addmm(bias[i, 0, :n_out], x[i, :, :n_in], weight[i, :n_in, :n_out])
+        return out
 
 
 class JointCritic(nn.Module):
