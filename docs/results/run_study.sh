@@ -14,6 +14,7 @@
 #   bash docs/results/run_study.sh spread      # mpe2 simple spread (N=3, 25 steps), 400k frames, 5 seeds
 #   bash docs/results/run_study.sh mujoco      # HalfCheetah 2x3 and Ant 4x2: MADDPG and DOP x AdaMa, SGD, RMSprop
 #   bash docs/results/run_study.sh mujoco_learn  # the learning configs (zoo_configs/*_mujoco.yml), 3e5 steps, 3 seeds
+#   bash docs/results/run_study.sh fig9        # Figure 9 at the learning configs' setting, 1e5 steps, 2 seeds
 #   bash docs/results/run_study.sh l2          # a diagnostic: AdaMa with the budget l = 0.02 instead of 0.01
 #   bash docs/results/run_study.sh collect     # the figures and tables of docs/RESULTS.md from the finished runs
 #   bash docs/results/run_study.sh save        # copy what resumes the study (all but tb/ and models) to docs/results/raw
@@ -124,6 +125,24 @@ mujoco_learn)
             --methods adam_fixed
         $PY -m sb3_adama.experiments run --algo dop --conf-file zoo_configs/dop_mujoco.yml "${common[@]}" \
             --methods adama_adam --controller l=0.002
+    done
+    ;;
+fig9)
+    # Issue 16: the paper's Figure 9 again, at the learning configs' setting (zoo_configs/<algo>_mujoco.yml): SGD,
+    # RMSprop and AdaMa on SGD with Table 2's rates (fixed: 1e-3 per network; AdaMa: l = 1e-3, m = 100, alpha
+    # 0.99, epsilon 0.05), Adam at the configs' fixed 1e-3 per network and AdaMa on Adam (the default, l = 2e-3),
+    # MADDPG and DOP in both robots, 2 seeds (SEEDS=), FIG9_STEPS env steps (default 1e5: about 26 hours of one core
+    # for the 40 runs, docs/BENCHMARKS.md), 10 evaluation episodes every 1e4 steps.
+    for algo in maddpg dop; do
+        for env in sb3_adama/HalfCheetah-2x3-v0 sb3_adama/Ant-4x2-v0; do
+            common=(--algo "$algo" --env "$env" --conf-file "zoo_configs/${algo}_mujoco.yml" --seeds "${SEEDS:-2}"
+                    --timesteps "${FIG9_STEPS:-100000}" --eval-freq 10000 --eval-episodes 10 --checkpoint-freq 50000
+                    --output "$OUT/fig9" --no-save-model --no-progress-bar --workers "${WORKERS:-2}")
+            $PY -m sb3_adama.experiments run "${common[@]}" --methods sgd,rmsprop,adam_fixed
+            $PY -m sb3_adama.experiments run "${common[@]}" --methods adama \
+                --controller l=0.001 m=100 alpha=0.99 epsilon=0.05
+            $PY -m sb3_adama.experiments run "${common[@]}" --methods adama_adam --controller l=0.002
+        done
     done
     ;;
 mpe)
