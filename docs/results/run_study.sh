@@ -14,6 +14,7 @@
 #   bash docs/results/run_study.sh spread      # mpe2 simple spread (N=3, 25 steps), 400k frames, 5 seeds
 #   bash docs/results/run_study.sh mujoco      # HalfCheetah 2x3 and Ant 4x2: MADDPG and DOP x AdaMa, SGD, RMSprop
 #   bash docs/results/run_study.sh mujoco_learn  # the learning configs (zoo_configs/*_mujoco.yml), 3e5 steps, 3 seeds
+#   bash docs/results/run_study.sh mujoco_long  # one seed of the default on to 1e6 steps per robot
 #   bash docs/results/run_study.sh fig9        # Figure 9 at the learning configs' setting, 1e5 steps, 2 seeds
 #   bash docs/results/run_study.sh l2          # a diagnostic: AdaMa with the budget l = 0.02 instead of 0.01
 #   bash docs/results/run_study.sh collect     # the figures and tables of docs/RESULTS.md from the finished runs
@@ -124,6 +125,16 @@ mujoco_learn)
         $PY -m sb3_adama.experiments run --algo maddpg --conf-file zoo_configs/maddpg_mujoco.yml "${common[@]}" \
             --methods adam_fixed
         $PY -m sb3_adama.experiments run --algo dop --conf-file zoo_configs/dop_mujoco.yml "${common[@]}" \
+            --methods adama_adam --controller l=0.002
+    done
+    ;;
+mujoco_long)
+    # Issue 16: one seed of the default run (MADDPG, AdaMa on Adam, l = 2e-3) on to 1e6 env steps per robot, where
+    # the curve goes; a checkpoint every 5e4 steps, so that the run (6 to 8 hours of one core) resumes.
+    for env in sb3_adama/HalfCheetah-2x3-v0 sb3_adama/Ant-4x2-v0; do
+        $PY -m sb3_adama.experiments run --algo maddpg --conf-file zoo_configs/maddpg_mujoco.yml --env "$env" \
+            --seeds 1 --timesteps 1000000 --eval-freq 20000 --eval-episodes 10 --checkpoint-freq 50000 \
+            --output "$OUT/mujoco_long" --no-save-model --no-progress-bar --workers 1 \
             --methods adama_adam --controller l=0.002
     done
     ;;
