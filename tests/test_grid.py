@@ -21,6 +21,7 @@ from sb3_adama.experiments.grid import PAPER_GRID, make_storage, parse_grid
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 GT = "sb3_adama/GoingTogether-v0"
 STUDY = "maddpg-sb3_adama-GoingTogether-v0-fixed-grid"
+CL = "sb3_adama/Clustering-v0"
 
 
 def test_the_default_grid_is_the_papers(tmp_path):
@@ -219,6 +220,39 @@ def test_write_fixed_rates_needs_the_one_line_mapping(tmp_path):
         write_fixed_rates(config, GT, 0.001, 0.002, "note")
     with pytest.raises(ValueError, match="no entry"):
         write_fixed_rates(config, "sb3_adama/Clustering-v0", 0.001, 0.002, "note")
+
+
+def test_the_pair_of_an_alias_entry_is_written_into_lines_of_its_own(tmp_path):
+    config = tmp_path / "c.yml"
+    config.write_text(
+        f"{GT}: &gt\n  n_timesteps: 10\n  lr_controller: adama\n  lr_controller_kwargs:\n"
+        "    adama: {l: 0.01, m: auto}\n    fixed: &gt-fixed {critic_lr: 0.01, actor_lr_norm: 0.02}\n"
+        "    adaptive_direction: {<<: *gt-fixed, alpha: 0.99}\n"
+        f"# the same task under another name\n{CL}: *gt\n"
+    )
+    write_fixed_rates(config, CL, 0.003, 0.001, "note")
+    entries = yaml.safe_load(config.read_text())
+    assert entries[CL]["lr_controller_kwargs"] == {
+        "adama": {"l": 0.01, "m": "auto"},
+        "fixed": {"critic_lr": 0.003, "actor_lr_norm": 0.001},
+        "adaptive_direction": {"critic_lr": 0.003, "actor_lr_norm": 0.001, "alpha": 0.99},
+    }
+    assert entries[CL]["n_timesteps"] == 10
+    # The aliased entry keeps its rates; writing again changes the alias's own line only.
+    assert entries[GT]["lr_controller_kwargs"]["fixed"] == {"critic_lr": 0.01, "actor_lr_norm": 0.02}
+    write_fixed_rates(config, CL, 0.03, 0.01, "again")
+    entries = yaml.safe_load(config.read_text())
+    assert entries[CL]["lr_controller_kwargs"]["adaptive_direction"]["critic_lr"] == 0.03
+    assert entries[GT]["lr_controller_kwargs"]["fixed"] == {"critic_lr": 0.01, "actor_lr_norm": 0.02}
+
+
+def test_a_config_the_pair_cannot_be_written_into_is_refused_before_any_training(tmp_path, capsys):
+    config = tmp_path / "c.yml"
+    config.write_text(f"{GT}:\n  n_timesteps: 10\n  lr_controller: fixed\n  lr_controller_kwargs: {{critic_lr: 0.1}}\n")
+    with pytest.raises(SystemExit) as exit_info:
+        main([*grid_command(tmp_path, "--timesteps", "300")[3:], "--write-config", str(config)])
+    assert exit_info.value.code == 2 and "one-line `fixed:" in capsys.readouterr().err
+    assert not (tmp_path / "optuna.db").exists() and "started" not in capsys.readouterr().out
 
 
 def test_a_worker_of_the_command_killed_mid_trial_is_replaced_and_the_grid_finishes(tmp_path):

@@ -234,7 +234,7 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _grid(args: argparse.Namespace) -> int:
-    from sb3_adama.experiments.config import write_fixed_rates
+    from sb3_adama.experiments.config import check_fixed_rates_writable, write_fixed_rates
     from sb3_adama.experiments.grid import (
         GridSearch,
         best_pair,
@@ -259,6 +259,8 @@ def _grid(args: argparse.Namespace) -> int:
         raise ValueError(f"--seeds must be >= 1, got {args.seeds}.")
     if args.checkpoint_freq < 0:
         raise ValueError(f"--checkpoint-freq must be >= 0 (0: no checkpoints), got {args.checkpoint_freq}.")
+    if args.write_config:
+        check_fixed_rates_writable(args.write_config, env_id)  # before any training, not after the last trial
     (template,) = plan_runs(
         args.algo,
         [env_id],

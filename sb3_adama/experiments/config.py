@@ -183,7 +183,8 @@ def write_fixed_rates(
     Write a grid search's best pair into a config, in place: the entry's one-line ``fixed: {critic_lr: ...,
     actor_lr_norm: ...}`` under ``lr_controller_kwargs`` gets the new rates and ``note`` as its comment; everything
     else in the file, comments included, is kept (``adaptive_direction`` merges ``fixed`` in the repository's
-    configs, so it follows).
+    configs, so it follows). An entry that is an alias of another (``name: *anchor``) first gets lines of its own
+    (``<<: *anchor`` and its own ``lr_controller_kwargs``), so that the other entry keeps its rates.
 
     :param conf_file: the YAML config
     :param env_id: the entry to change
@@ -192,9 +193,26 @@ def write_fixed_rates(
     :param note: the comment to put on that line
     """
     path = pathlib.Path(conf_file)
-    load_entry(path, env_id)  # the entry exists
-    lines = path.read_text().splitlines(keepends=True)
-    start = next(i for i, line in enumerate(lines) if re.match(rf"^['\"]?{re.escape(env_id)}['\"]?\s*:", line))
+    path.write_text(_with_fixed_rates(path, env_id, critic_lr, actor_lr_norm, note))
+    written = controller_settings(split_entry(load_entry(path, env_id)).model_kwargs, "fixed")
+    assert math.isclose(written["critic_lr"], critic_lr) and math.isclose(written["actor_lr_norm"], actor_lr_norm)
+
+
+def check_fixed_rates_writable(conf_file: str | pathlib.Path, env_id: str) -> None:
+    """Raise the ``ValueError`` that :func:`write_fixed_rates` would, without writing: for a check before training."""
+    _with_fixed_rates(pathlib.Path(conf_file), env_id, 1.0, 1.0, "check")
+
+
+def _with_fixed_rates(path: pathlib.Path, env_id: str, critic_lr: float, actor_lr_norm: float, note: str) -> str:
+    """The text of ``path`` with the entry's fixed pair replaced (see :func:`write_fixed_rates`)."""
+    entry = load_entry(path, env_id)  # the entry exists
+    text = path.read_text()
+    lines = text.splitlines(keepends=True)
+    key = rf"^['\"]?{re.escape(env_id)}['\"]?\s*:"
+    start = next(i for i, line in enumerate(lines) if re.match(key, line))
+    alias = re.match(rf"{key}\s*\*([\w-]+)\s*(#.*)?$", lines[start])
+    if alias:
+        lines[start : start + 1] = _own_lines(text, env_id, alias.group(1), entry)
     end = next((i for i in range(start + 1, len(lines)) if re.match(r"^[^\s#]", lines[i])), len(lines))
     pattern = re.compile(r"^(\s+fixed:\s*(?:&[\w-]+\s+)?)\{[^}\n]*\}[^\n]*")
     for i in range(start + 1, end):
@@ -203,12 +221,45 @@ def write_fixed_rates(
             newline = "\n" if lines[i].endswith("\n") else ""
             rates = f"{{critic_lr: {_yaml_float(critic_lr)}, actor_lr_norm: {_yaml_float(actor_lr_norm)}}}"
             lines[i] = f"{match.group(1)}{rates}  # {note}{newline}"
-            break
-    else:
-        raise ValueError(
-            f"The entry {env_id!r} of {path} has no one-line `fixed: {{critic_lr: ..., actor_lr_norm: ...}}` under "
-            "lr_controller_kwargs to update: add one (see zoo_configs/maddpg.yml)."
-        )
-    path.write_text("".join(lines))
-    written = controller_settings(split_entry(load_entry(path, env_id)).model_kwargs, "fixed")
-    assert math.isclose(written["critic_lr"], critic_lr) and math.isclose(written["actor_lr_norm"], actor_lr_norm)
+            return "".join(lines)
+    raise ValueError(
+        f"The entry {env_id!r} of {path} has no one-line `fixed: {{critic_lr: ..., actor_lr_norm: ...}}` under "
+        "lr_controller_kwargs to update: add one (see zoo_configs/maddpg.yml)."
+    )
+
+
+def _own_lines(text: str, env_id: str, anchor: str, entry: dict[str, Any]) -> list[str]:
+    """
+    An alias entry's own lines: ``<<: *anchor`` and its ``lr_controller_kwargs``, one line per controller alias.
+    A controller whose settings hold the fixed pair merges the new ``fixed`` line (an anchor of its own), as the
+    repository's ``adaptive_direction`` does, so that it follows the pair.
+    """
+    yaml = _require_yaml()
+    kwargs = entry.get("lr_controller_kwargs")
+    if not isinstance(kwargs, dict) or not isinstance(kwargs.get("fixed"), dict):
+        return [f"{env_id}:\n", f"  <<: *{anchor}\n"]
+    own_anchor = re.sub(r"[^\w]+", "-", env_id).strip("-") + "-fixed"
+    while f"&{own_anchor}" in text:
+        own_anchor += "-"
+    fixed = kwargs["fixed"]
+    pair = {name: fixed.get(name) for name in ("critic_lr", "actor_lr_norm")}
+
+    def flow(value: Any) -> str:
+        return yaml.safe_dump(value, default_flow_style=True, sort_keys=False, width=10**6).strip()
+
+    followers = {
+        name
+        for name, settings in kwargs.items()
+        if name != "fixed" and isinstance(settings, dict) and all(settings.get(k) == v for k, v in pair.items())
+    }
+    out = [f"{env_id}:\n", f"  <<: *{anchor}\n", "  lr_controller_kwargs:\n"]
+    for name, settings in kwargs.items():
+        if name == "fixed":
+            out.append(f"    fixed: {'&' + own_anchor + ' ' if followers else ''}{flow(settings)}\n")
+        elif name in followers:
+            rest = {k: v for k, v in settings.items() if k not in pair}
+            inner = flow(rest)[1:-1] if rest else ""
+            out.append(f"    {name}: {{<<: *{own_anchor}{', ' + inner if inner else ''}}}\n")
+        else:
+            out.append(f"    {name}: {flow(settings)}\n")
+    return out
