@@ -198,4 +198,8 @@ mpe2.simple_spread_v3: &simple-spread
 
 # mpe2 1.2 renamed simple_spread_v3 to simple_spread_v4 (same dynamics and spaces, new options left at their
 # defaults): the same settings. `run_study.sh` names whichever the installed mpe2 has.
-mpe2.simple_spread_v4: *simple-spread
+mpe2.simple_spread_v4:
+  <<: *simple-spread
+  lr_controller_kwargs:
+    adama: {l: 0.01, m: auto, alpha: 0.99, epsilon: 0.1}
+    fixed: {critic_lr: 0.01, actor_lr_norm: 0.03}  # grid search maddpg-mpe2.simple_spread_v4-adam_fixed-grid: score -10.41 over 16 pairs
