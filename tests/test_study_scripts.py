@@ -107,3 +107,27 @@ def test_the_tuning_free_goal_counts_tasks_within_one_standard_error(tmp_path, c
     with pytest.raises(SystemExit):  # argparse's error: the form LABEL=FOLDER:METHOD is said
         goal.main(["--candidate", "no-folder", "--baseline", f"SGD={tmp_path}:sgd"])
     assert "LABEL=FOLDER:METHOD" in capsys.readouterr().err
+
+
+def test_the_evaluations_table_has_a_row_per_run_and_the_last_evaluation_of_a_running_one(tmp_path, capsys):
+    import json
+    import sys
+
+    eval_table = load("eval_table")
+    header = "timesteps,episodes,mean_return,std_return,eval_episodes,wall_time_s\n"
+    for method, returns, done in (("adam_fixed", [0.0, 100.0, 250.0, 400.0], True), ("adama_adam", [5.0, 50.0], False)):
+        run = tmp_path / "maddpg" / "sb3_adama-HalfCheetah-2x3-v0" / method / "seed_0"
+        run.mkdir(parents=True)
+        config = dict(algo="maddpg", env="sb3_adama/HalfCheetah-2x3-v0", method=method, seed=0)
+        (run / "config.json").write_text(json.dumps({"settings": config}))
+        rows = [f"{10 * k},{k},{r},0,2,1" for k, r in enumerate(returns)]
+        (run / "evaluations.csv").write_text(header + "\n".join(rows) + "\n")
+        if done:
+            (run / "done.json").write_text("{}")
+    steps, table = eval_table.rows(tmp_path, every=20)
+    assert steps == [0, 10, 20, 30]  # every 20 steps, and each run's last evaluation
+    assert [labels[2:] for labels, _ in table] == [["adam_fixed", "0", "finished"], ["adama_adam", "0", "at 10"]]
+    assert table[0][1] == {0: 0.0, 20: 250.0, 30: 400.0} and table[1][1] == {0: 5.0, 10: 50.0}
+    sys.argv = ["eval_table.py", str(tmp_path), "--every", "20"]
+    assert eval_table.main() == 0
+    assert "| maddpg | HalfCheetah-2x3-v0 | adama_adam | 0 | at 10 | 5 | 50 |  |  |" in capsys.readouterr().out
