@@ -131,3 +131,20 @@ def test_the_evaluations_table_has_a_row_per_run_and_the_last_evaluation_of_a_ru
     sys.argv = ["eval_table.py", str(tmp_path), "--every", "20"]
     assert eval_table.main() == 0
     assert "| maddpg | HalfCheetah-2x3-v0 | adama_adam | 0 | at 10 | 5 | 50 |  |  |" in capsys.readouterr().out
+
+
+def test_the_sweep_goal_is_judged_only_over_every_budget_of_the_sweep(tmp_path):
+    goal = load("goal")
+    header = "algo,env,method,seed,timesteps,episodes,n_updates,final_mean_return,final_std_return,best_mean_return,"
+    gt, cn = "sb3_adama/GoingTogether-v0", "sb3_adama/CooperativeNavigation-v0"
+    runs = {
+        "0.01": [(gt, "adam_fixed", -13.0), (gt, "rank", -13.0), (cn, "adam_fixed", -7.0), (cn, "rank", -7.0)],
+        "0.1": [(gt, "adam_fixed", -19.0), (gt, "rank", -14.0)],  # CN not swept at 0.1 yet
+    }
+    for budget, rows in runs.items():
+        (tmp_path / f"l_{budget}").mkdir()
+        lines = [f"maddpg,{env},{method},0,1,1,1,{r},0,0,1" for env, method, r in rows]
+        (tmp_path / f"l_{budget}" / "summary.csv").write_text(header + "wall_time_s\n" + "\n".join(lines) + "\n")
+    table = "\n".join(goal.sweep_table(tmp_path, ["rank"], "adam_fixed"))
+    assert "| GT | 2 | 6.00 | 1.00, 0.17, yes |" in table  # loses 1 where fixed Adam loses 6
+    assert "| CN | 1 | 0.00 | 0.00 (over 1 budgets), incomplete |" in table  # one budget says nothing

@@ -133,13 +133,16 @@ def sweep_table(sweep_dir: pathlib.Path, methods: list[str], fixed: str) -> list
         means = {b: robustness.mean_se(robustness.scored(v, floor)[0])[0] for b, v in per_l.items()}
         return robustness.worst_case(means, floor)[2], frozenset(means)
 
+    # A task's sweep is complete when it holds every budget of the sweep (at least two): a loss over fewer says
+    # nothing about robustness.
+    budgets = frozenset(b for per_l in sweep.values() for b in per_l)
     for env in envs:
         reference = loss(env, fixed)
         row = [f"{len(reference[1])}" if reference else "–", f"{reference[0]:.2f}" if reference else "–"]
         for method in methods:
             own = loss(env, method)
-            if own is None or reference is None or own[1] != reference[1]:
-                # Not over the same budgets as fixed Adam: no ratio (the sweep is not complete there).
+            if own is None or reference is None or not own[1] == reference[1] == budgets or len(budgets) < 2:
+                # Not over every budget of the sweep, for fixed Adam or this method: no ratio.
                 row.append("–" if own is None else f"{own[0]:.2f} (over {len(own[1])} budgets), incomplete")
                 continue
             ratio = own[0] / reference[0] if reference[0] > 0 else math.inf if own[0] > 0 else 0.0
