@@ -126,6 +126,16 @@ def test_td3_options_train_save_and_load(algo, tmp_path):
         assert th.equal(a, b)
 
 
+def test_a_state_dict_from_before_the_critics_were_named_critics_still_loads():
+    model, other = make(), make()
+    model.learn(100)  # other keeps its initial parameters
+    old_names = {key.replace(".critics.", ".q_nets."): value for key, value in model.policy.state_dict().items()}
+    assert any(".q_nets." in key for key in old_names)
+    other.policy.load_state_dict(old_names)  # strict: no key missing or unexpected
+    for a, b in zip(other.critic.parameters(), model.critic.parameters()):
+        assert th.equal(a, b)
+
+
 def test_bad_td3_options_name_the_fix():
     for kwargs, message in (
         (dict(policy_delay=0), "policy_delay must be an integer >= 1"),

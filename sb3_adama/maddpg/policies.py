@@ -305,6 +305,13 @@ class CriticEnsemble(nn.Module):
     def q_values(self, obs: th.Tensor, actions: th.Tensor) -> tuple[th.Tensor, ...]:
         return tuple(critic(obs, actions) for critic in self.critics)
 
+    def _load_from_state_dict(self, state_dict: dict[str, Any], prefix: str, *args: Any, **kwargs: Any) -> None:
+        # Models and checkpoints saved before the critics were named ``critics`` (they were ``q_nets``) still load.
+        old = prefix + "q_nets."
+        for key in [key for key in state_dict if key.startswith(old)]:
+            state_dict[prefix + "critics." + key[len(old) :]] = state_dict.pop(key)
+        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
+
 
 def q_values(critic: nn.Module, obs: th.Tensor, actions: th.Tensor) -> tuple[th.Tensor, ...]:
     """Every critic's Q: one for a single critic, one per critic of a :class:`CriticEnsemble`."""
