@@ -148,3 +148,22 @@ def test_the_sweep_goal_is_judged_only_over_every_budget_of_the_sweep(tmp_path):
     table = "\n".join(goal.sweep_table(tmp_path, ["rank"], "adam_fixed"))
     assert "| GT | 2 | 6.00 | 1.00, 0.17, yes |" in table  # loses 1 where fixed Adam loses 6
     assert "| CN | 1 | 0.00 | 0.00 (over 1 budgets), incomplete |" in table  # one budget says nothing
+
+
+def test_the_episode_breakdown_adds_up_the_reward_terms_of_each_episode():
+    from toy_envs import make_toy_env
+
+    from sb3_adama import MADDPG
+
+    breakdown = load("episode_breakdown")
+    assert breakdown.reward_terms({"agent_infos": {"a": {"reward_ctrl": -0.5, "x": 1.0, "reward_name": "n"}}}) == {
+        "reward_ctrl": -0.5
+    }
+    assert breakdown.reward_terms({"reward_forward": 2}) == {"reward_forward": 2.0}
+    env = make_toy_env(n_agents=2)
+    model = MADDPG("MlpPolicy", env, seed=0)
+    rows = breakdown.breakdown(model, env, episodes=2, seed=0)
+    assert [row["episode"] for row in rows] == [0, 1]
+    for row in rows:
+        assert row["length"] >= 1 and row["ended"] in ("fell (terminated)", "time limit")
+        assert 0.0 <= row["share |a| > 0.95"] <= 1.0 and 0.0 <= row["mean |a|"] <= 1.0
