@@ -165,5 +165,5 @@ def test_the_episode_breakdown_adds_up_the_reward_terms_of_each_episode():
     rows = breakdown.breakdown(model, env, episodes=2, seed=0)
     assert [row["episode"] for row in rows] == [0, 1]
     for row in rows:
-        assert row["length"] >= 1 and row["ended"] in ("fell (terminated)", "time limit")
+        assert row["length"] >= 1 and row["ended"] in ("terminated", "time limit")
         assert 0.0 <= row["share |a| > 0.95"] <= 1.0 and 0.0 <= row["mean |a|"] <= 1.0

@@ -1,6 +1,6 @@
 """
 What a trained policy does in its episodes: for each of ``--episodes`` deterministic episodes, its length, return,
-whether it ended by termination (an Ant that fell over) or by the time limit, the sums of the reward terms the env
+whether it ended by termination (in Ant: it fell over) or by the time limit, the sums of the reward terms the env
 reports in its info (MuJoCo's ``reward_forward``, ``reward_ctrl``, ``reward_survive``, ...), and how large the
 actions were (mean |a|, and the share of action entries beyond 0.95 in absolute value: saturation). Reads a saved
 model or a run's checkpoint (``checkpoint/model.zip``):
@@ -45,7 +45,7 @@ def breakdown(model, env: gym.Env, episodes: int, seed: int) -> list[dict[str, f
             if terminated or truncated:
                 break
         scaled = np.abs(np.array(actions))
-        ended = "fell (terminated)" if terminated else "time limit"
+        ended = "terminated" if terminated else "time limit"
         rows.append(
             {"episode": episode, "length": steps, "return": total, "ended": ended, **terms,
              "mean |a|": float(scaled.mean()), "share |a| > 0.95": float(np.mean(scaled > 0.95))}
