@@ -26,7 +26,7 @@
 # budgets (5e4 episodes, exploration over 1e4 episodes, one env), the paper's setting.
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/../.."
-PY=.venv/bin/python
+PY=${PY:-.venv/bin/python}  # another interpreter: the tests pass one that only plans the runs (--dry-run)
 CONF=docs/results/study_maddpg.yml
 # The grid-tuned Adam's best pairs (written by the adam_grid stage).
 ADAM_CONF=docs/results/study_adam.yml

@@ -1,0 +1,56 @@
+"""The long MaMuJoCo stages of docs/results/run_study.sh plan valid runs (their settings are checked when runs are
+planned), so that a broken stage fails here and not after hours of training."""
+
+import os
+import pathlib
+import re
+import subprocess
+import sys
+
+import pytest
+
+pytest.importorskip("gymnasium_robotics", reason="the MaMuJoCo stages need the mujoco extra")
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+SCRIPT = ROOT / "docs" / "results" / "run_study.sh"
+
+
+def planned(stage: str, tmp_path: pathlib.Path, **env: str) -> list[str]:
+    """The runs a stage would train, as `experiments run --dry-run` lists them."""
+    wrapper = tmp_path / "python"
+    wrapper.write_text(
+        "#!/usr/bin/env bash\n"
+        f'if [ "$1 $2 $3" = "-m sb3_adama.experiments run" ]; then exec {sys.executable} "$@" --dry-run; fi\n'
+        f'exec {sys.executable} "$@"\n'
+    )
+    wrapper.chmod(0o755)
+    result = subprocess.run(
+        ["bash", str(SCRIPT), stage], cwd=ROOT, capture_output=True, text=True, timeout=600,
+        env={**os.environ, "PY": str(wrapper), "STUDY_OUT": str(tmp_path / "out"), **env},
+    )  # fmt: skip
+    assert result.returncode == 0, result.stderr[-2000:]
+    return re.findall(r"^(?:pending|done) +(\S+)", result.stdout, flags=re.M)
+
+
+def test_every_stage_the_header_names_is_a_stage():
+    text = SCRIPT.read_text()
+    named = re.findall(r"^#   bash docs/results/run_study.sh (\w+)", text, flags=re.M)
+    stages = re.findall(r"^(\w+)\)$", text, flags=re.M)
+    assert named and set(named) == set(stages)
+
+
+def test_the_mujoco_learn_stage_plans_its_runs(tmp_path):
+    learn = planned("mujoco_learn", tmp_path, SEEDS="3")
+    assert len(learn) == 2 * 3 * 3 and "maddpg/sb3_adama-Ant-4x2-v0/adam_fixed/seed_2" in learn
+
+
+def test_the_mujoco_long_stage_plans_one_default_run_per_robot(tmp_path):
+    long = planned("mujoco_long", tmp_path)
+    assert long == [f"maddpg/sb3_adama-{robot}/adama_adam/seed_0" for robot in ("HalfCheetah-2x3-v0", "Ant-4x2-v0")]
+
+
+def test_the_figure_9_stage_plans_five_methods_of_two_algorithms_in_two_robots(tmp_path):
+    fig9 = planned("fig9", tmp_path)
+    assert len(fig9) == 2 * 2 * 5 * 2 == len(set(fig9))  # two seeds each
+    assert {run.split("/")[2] for run in fig9} == {"sgd", "rmsprop", "adam_fixed", "adama", "adama_adam"}
+    assert {run.split("/")[0] for run in fig9} == {"maddpg", "dop"}
