@@ -201,3 +201,19 @@ def test_checkpoints_keep_at_most_two_and_only_the_filled_buffer(tmp_path):
         assert len(buffer["observations"]) == state["num_timesteps"] // 4 < 20_000
     progress = json.loads((spec.path / "progress.json").read_text())
     assert progress["budget"] == 2400 and progress["steps_per_second"] > 0 and progress["eta_seconds"] is not None
+
+
+def test_a_run_another_process_is_training_is_left_to_it(tmp_path, capsys):
+    from sb3_adama.experiments.runner import RunBusyError, _training_lock, run_experiments
+
+    spec = spec_for("gt", tmp_path, checkpoint_freq=0, timesteps=600)
+    with _training_lock(spec) as holder:  # as another command on the same folder would hold it
+        assert holder is None
+        with pytest.raises(RunBusyError, match=rf"being trained by another process \(pid {os.getpid()}\)"):
+            run_one(spec)
+        assert not spec.path.exists()  # nothing of the other process's run was touched
+        assert run_experiments([spec], tmp_path, workers=1, progress_bar=False) == []  # not a failure
+        assert "left to it" in capsys.readouterr().err
+    summary = run_one(spec)  # once the lock is free, the run trains
+    assert spec.is_done() and summary["timesteps"] == 600
+    assert (spec.path.parent / f".{spec.path.name}.lock").is_file()  # beside the run's folder, not in it

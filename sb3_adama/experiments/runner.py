@@ -27,7 +27,9 @@ a run records, :mod:`~sb3_adama.experiments.recording`; its checkpoints, :mod:`~
 from __future__ import annotations
 
 import concurrent.futures
+import contextlib
 import json
+import os
 import pathlib
 import queue
 import shutil
@@ -89,11 +91,47 @@ def _make_env(spec: RunSpec, n_envs: int, seed: int) -> VecEnv:
     return make_env(spec.env_id, n_envs, seed, dict(spec.env_kwargs))
 
 
+class RunBusyError(RuntimeError):
+    """The run is being trained by another process (another command on the same output folder)."""
+
+
+@contextlib.contextmanager
+def _training_lock(spec: RunSpec):
+    """
+    Hold the run's lock while training it: yields None when it is ours, else the holder's pid as it wrote it.
+    The lock file lies beside the run's folder (``.seed_0.lock``), so that starting the run again, which deletes
+    the folder, keeps it; the operating system releases it when its process ends, however it ends. Without POSIX
+    locks (Windows), nothing guards the run.
+    """
+    try:
+        import fcntl
+    except ImportError:
+        yield None
+        return
+    spec.path.parent.mkdir(parents=True, exist_ok=True)
+    with open(spec.path.parent / f".{spec.path.name}.lock", "a+") as file:
+        try:
+            fcntl.flock(file, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            file.seek(0)
+            yield file.read().strip() or "?"
+            return
+        try:
+            file.seek(0)
+            file.truncate()
+            file.write(str(os.getpid()))
+            file.flush()
+            yield None
+        finally:
+            fcntl.flock(file, fcntl.LOCK_UN)
+
+
 def run_one(spec: RunSpec, report: Callable[[int, float | None], None] | None = None) -> dict[str, Any]:
     """
     Train one run, unless it is finished: then return its summary. An interrupted run continues from its last
     good checkpoint (it says so on stderr, and why it passed over a checkpoint it could not use); without one, its
-    folder is deleted and it starts again.
+    folder is deleted and it starts again. A run that another process is training (two commands on one output
+    folder) raises :class:`RunBusyError` and is left to it.
 
     :param spec: the run
     :param report: called with increments of env steps and the latest evaluation return while training (for a
@@ -102,6 +140,16 @@ def run_one(spec: RunSpec, report: Callable[[int, float | None], None] | None = 
     """
     if spec.is_done():
         return json.loads((spec.path / "done.json").read_text())
+    with _training_lock(spec) as holder:
+        if holder is not None:
+            raise RunBusyError(f"{spec.name} is being trained by another process (pid {holder}): left to it")
+        if spec.is_done():  # finished by another process while this one waited for the lock
+            return json.loads((spec.path / "done.json").read_text())
+        return _train(spec, report)
+
+
+def _train(spec: RunSpec, report: Callable[[int, float | None], None] | None) -> dict[str, Any]:
+    """:func:`run_one`'s training, under the run's lock."""
     settings = spec.settings()
     checkpoint = None
     if spec.path.exists():
@@ -243,6 +291,7 @@ def run_experiments(
     pending = [(i, spec) for i, spec in enumerate(specs) if not spec.is_done()]
     summaries: dict[int, dict[str, Any]] = {}
     failures: list[tuple[RunSpec, BaseException]] = []
+    busy_runs: list[str] = []
     bar = tqdm(
         total=sum(spec.timesteps for _, spec in pending),
         unit="step",
@@ -267,12 +316,14 @@ def run_experiments(
                     for index, spec in pending:
                         try:
                             finished(index, run_one(spec, report=_progress_report(bar, spec.name)))
+                        except RunBusyError as busy:
+                            busy_runs.append(str(busy))
                         except Exception as error:  # noqa: BLE001  (the other runs go on; reported at the end)
                             failures.append((spec, error))
                 finally:
                     th.set_num_threads(previous)
             else:
-                _run_in_pool(specs, pending, workers, threads, bar, finished, failures)
+                _run_in_pool(specs, pending, workers, threads, bar, finished, failures, busy_runs)
     except KeyboardInterrupt:
         bar.close()
         print(
@@ -286,6 +337,8 @@ def run_experiments(
     for index, spec in enumerate(specs):
         if index not in summaries and spec.is_done():
             summaries[index] = json.loads((spec.path / "done.json").read_text())
+    for message in busy_runs:
+        print(message, file=sys.stderr)
     if failures:
         lines = "\n".join(f"  {spec.name}: {type(error).__name__}: {error}" for spec, error in failures)
         raise RuntimeError(f"{len(failures)} run(s) failed (the others are kept; rerun to retry them):\n{lines}")
@@ -300,6 +353,7 @@ def _run_in_pool(
     bar: Any,
     finished: Callable[[int, dict[str, Any]], None],
     failures: list[tuple[RunSpec, BaseException]],
+    busy_runs: list[str],
 ) -> None:
     progress = SPAWN.Queue()
     with worker_pool(workers, threads, _init_worker, (progress,)) as pool:
@@ -311,6 +365,8 @@ def _run_in_pool(
                 index = futures.pop(future)
                 try:
                     finished(index, future.result())
+                except RunBusyError as busy:
+                    busy_runs.append(str(busy))
                 except Exception as error:  # noqa: BLE001
                     failures.append((specs[index], error))
         _drain(progress, bar, specs)
