@@ -45,6 +45,20 @@ def test_batched_actions_are_the_loops(layout, dtype, batch, net_arch):
     assert isinstance(policy.__dict__["_batched_actors"], BatchedActors)
 
 
+@pytest.mark.parametrize("threads", [1, 2])
+def test_wide_float64_actions_are_the_loops_with_several_threads(threads):
+    # 256x256 layers at batch 8: with two threads torch's batched product and MKL's per-matrix one split the work
+    # differently (a few units in the last place), so float64 acts per agent there.
+    policy = model_for("equal", policy_kwargs=dict(net_arch=[256, 256])).policy.to(th.float64)
+    obs = th.randn(8, policy.observation_space.shape[0], dtype=th.float64, generator=th.Generator().manual_seed(2))
+    previous = th.get_num_threads()
+    th.set_num_threads(threads)
+    try:
+        assert th.equal(policy.act(obs), loop_actions(policy, obs))
+    finally:
+        th.set_num_threads(previous)
+
+
 def test_the_batched_weights_follow_every_change_of_the_actors(tmp_path):
     model = model_for("heterogeneous")
     policy = model.policy

@@ -121,10 +121,11 @@ class BatchedActors:
     0, so no padding reaches a real output.
 
     In float64 the actions are the loop's bit for bit: a layer's batched product is one ``baddbmm`` only where torch
-    computes it matrix by matrix with the BLAS call ``nn.Linear`` makes (on the CPU, every agent's layer of one shape,
-    at least ``SMALL_PRODUCT`` multiply-adds); elsewhere (a smaller product, which torch sums in its own loop; padded
-    sizes, with which BLAS picks another kernel; another device) each agent's product is its own ``addmm`` at its own
-    sizes, still without the module calls. In lower precision every layer is one ``baddbmm``: the same terms, summed
+    computes it matrix by matrix with the BLAS call ``nn.Linear`` makes (on the CPU with one torch thread, every
+    agent's layer of one shape, at least ``SMALL_PRODUCT`` multiply-adds); elsewhere (a smaller product, which torch
+    sums in its own loop; padded sizes, with which BLAS picks another kernel; several threads, which split the two
+    products differently; another device) each agent's product is its own ``addmm`` at its own sizes, still without
+    the module calls. In lower precision every layer is one ``baddbmm``: the same terms, summed
     in another order where sizes are padded or small (float32 rounding, a few units in the last place).
 
     :param actors: the actors (:class:`Actor`, or any ``nn.Sequential`` of ``nn.Linear`` and elementwise activations
@@ -243,7 +244,13 @@ class BatchedActors:
     ) -> th.Tensor:
         """One layer for every agent: ``x`` (agents, batch, in) to (agents, batch, out)."""
         in_size, out_size = weight.shape[1:]
-        exact_batched = equal and x.device.type == "cpu" and x.shape[1] * in_size * out_size >= SMALL_PRODUCT
+        # With several threads torch splits the batched product otherwise than MKL splits nn.Linear's: per agent.
+        exact_batched = (
+            equal
+            and x.device.type == "cpu"
+            and th.get_num_threads() == 1
+            and x.shape[1] * in_size * out_size >= SMALL_PRODUCT
+        )
         if x.dtype != th.float64 or exact_batched:
             return th.baddbmm(bias, x, weight)
         if equal:
