@@ -251,8 +251,9 @@ def test_a_config_the_pair_cannot_be_written_into_is_refused_before_any_training
     config.write_text(f"{GT}:\n  n_timesteps: 10\n  lr_controller: fixed\n  lr_controller_kwargs: {{critic_lr: 0.1}}\n")
     with pytest.raises(SystemExit) as exit_info:
         main([*grid_command(tmp_path, "--timesteps", "300")[3:], "--write-config", str(config)])
-    assert exit_info.value.code == 2 and "one-line `fixed:" in capsys.readouterr().err
-    assert not (tmp_path / "optuna.db").exists() and "started" not in capsys.readouterr().out
+    captured = capsys.readouterr()
+    assert exit_info.value.code == 2 and "one-line `fixed:" in captured.err
+    assert not (tmp_path / "optuna.db").exists() and "started" not in captured.out
 
 
 def test_a_worker_of_the_command_killed_mid_trial_is_replaced_and_the_grid_finishes(tmp_path):

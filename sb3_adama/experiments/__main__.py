@@ -230,6 +230,13 @@ def _run(args: argparse.Namespace) -> int:
         return 0
     summaries = run_experiments(specs, args.output, workers=args.workers, progress_bar=not args.no_progress_bar)
     print(f"{len(summaries)} finished runs; results in {pathlib.Path(args.output) / 'results.csv'} and summary.csv")
+    if len(summaries) < len(specs):
+        # Failures raise: the runs missing were left to another command training them in the same folder.
+        print(
+            f"{len(specs) - len(summaries)} run(s) left to another command training them in {args.output}: "
+            "run this command again once it has finished to have them in the results files",
+            file=sys.stderr,
+        )
     return 0
 
 

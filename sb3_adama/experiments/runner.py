@@ -108,22 +108,27 @@ def _training_lock(spec: RunSpec):
     except ImportError:
         yield None
         return
-    spec.path.parent.mkdir(parents=True, exist_ok=True)
-    with open(spec.path.parent / f".{spec.path.name}.lock", "a+") as file:
-        try:
-            fcntl.flock(file, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            file.seek(0)
-            yield file.read().strip() or "?"
-            return
-        try:
-            file.seek(0)
-            file.truncate()
-            file.write(str(os.getpid()))
-            file.flush()
-            yield None
-        finally:
-            fcntl.flock(file, fcntl.LOCK_UN)
+    path = spec.path.parent / f".{spec.path.name}.lock"
+    while True:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with open(path, "a+") as file:
+            try:
+                fcntl.flock(file, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                file.seek(0)
+                yield file.read().strip() or "unknown"
+                return
+            try:
+                if not path.exists() or os.stat(path).st_ino != os.fstat(file.fileno()).st_ino:
+                    continue  # the file was deleted (with its folder) after we opened it: lock the one there now
+                file.seek(0)
+                file.truncate()
+                file.write(str(os.getpid()))
+                file.flush()
+                yield None
+                return
+            finally:
+                fcntl.flock(file, fcntl.LOCK_UN)
 
 
 def run_one(spec: RunSpec, report: Callable[[int, float | None], None] | None = None) -> dict[str, Any]:
