@@ -228,7 +228,7 @@ def test_the_pair_of_an_alias_entry_is_written_into_lines_of_its_own(tmp_path):
         f"{GT}: &gt\n  n_timesteps: 10\n  lr_controller: adama\n  lr_controller_kwargs:\n"
         "    adama: {l: 0.01, m: auto}\n    fixed: &gt-fixed {critic_lr: 0.01, actor_lr_norm: 0.02}\n"
         "    adaptive_direction: {<<: *gt-fixed, alpha: 0.99}\n"
-        f"# the same task under another name\n{CL}: *gt\n"
+        f"# the same task under another name\n'{CL}': *gt  # an alias\n"
     )
     write_fixed_rates(config, CL, 0.003, 0.001, "note")
     entries = yaml.safe_load(config.read_text())
@@ -238,6 +238,7 @@ def test_the_pair_of_an_alias_entry_is_written_into_lines_of_its_own(tmp_path):
         "adaptive_direction": {"critic_lr": 0.003, "actor_lr_norm": 0.001, "alpha": 0.99},
     }
     assert entries[CL]["n_timesteps"] == 10
+    assert f"'{CL}':  # an alias\n" in config.read_text()  # the key as written, and its comment, are kept
     # The aliased entry keeps its rates; writing again changes the alias's own line only.
     assert entries[GT]["lr_controller_kwargs"]["fixed"] == {"critic_lr": 0.01, "actor_lr_norm": 0.02}
     write_fixed_rates(config, CL, 0.03, 0.01, "again")

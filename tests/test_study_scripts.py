@@ -128,6 +128,14 @@ def test_the_evaluations_table_has_a_row_per_run_and_the_last_evaluation_of_a_ru
     assert steps == [0, 10, 20, 30]  # every 20 steps, and each run's last evaluation
     assert [labels[2:] for labels, _ in table] == [["adam_fixed", "0", "finished"], ["adama_adam", "0", "at 10"]]
     assert table[0][1] == {0: 0.0, 20: 250.0, 30: 400.0} and table[1][1] == {0: 5.0, 10: 50.0}
+    # Evaluations at the first step past each multiple (several env copies) fill the columns of those multiples.
+    run = tmp_path / "maddpg" / "sb3_adama-Ant-4x2-v0" / "sgd" / "seed_1"
+    run.mkdir(parents=True)
+    (run / "config.json").write_text(json.dumps({"settings": dict(algo="maddpg", env="sb3_adama/Ant-4x2-v0",
+                                                                  method="sgd", seed=1)}))  # fmt: skip
+    (run / "evaluations.csv").write_text(header + "0,0,1,0,2,1\n21,1,2,0,2,1\n42,2,3,0,2,1\n")
+    labels, kept = eval_table.rows(tmp_path, every=20)[1][0]
+    assert labels[1] == "Ant-4x2-v0" and kept == {0: 1.0, 20: 2.0, 40: 3.0}
     sys.argv = ["eval_table.py", str(tmp_path), "--every", "20"]
     assert eval_table.main() == 0
     assert "| maddpg | HalfCheetah-2x3-v0 | adama_adam | 0 | at 10 | 5 | 50 |  |  |" in capsys.readouterr().out
@@ -140,6 +148,7 @@ def test_the_sweep_goal_is_judged_only_over_every_budget_of_the_sweep(tmp_path):
     runs = {
         "0.01": [(gt, "adam_fixed", -13.0), (gt, "rank", -13.0), (cn, "adam_fixed", -7.0), (cn, "rank", -7.0)],
         "0.1": [(gt, "adam_fixed", -19.0), (gt, "rank", -14.0)],  # CN not swept at 0.1 yet
+        "0.5": [(gt, "other", -30.0)],  # a method not compared: its budget does not count
     }
     for budget, rows in runs.items():
         (tmp_path / f"l_{budget}").mkdir()
@@ -167,3 +176,15 @@ def test_the_episode_breakdown_adds_up_the_reward_terms_of_each_episode():
     for row in rows:
         assert row["length"] >= 1 and row["ended"] in ("terminated", "time limit")
         assert 0.0 <= row["share |a| > 0.95"] <= 1.0 and 0.0 <= row["mean |a|"] <= 1.0
+
+
+def test_the_episode_breakdown_reads_the_runs_settings_beside_the_model(tmp_path):
+    import json
+
+    breakdown = load("episode_breakdown")
+    (tmp_path / "checkpoint").mkdir()
+    settings = {"env": "sb3_adama/Ant-4x2-v0", "env_kwargs": {"max_episode_steps": 50}}
+    (tmp_path / "config.json").write_text(json.dumps({"settings": settings}))
+    assert breakdown.run_settings(tmp_path / "checkpoint" / "model.zip") == settings
+    assert breakdown.run_settings(tmp_path / "model.zip") == settings
+    assert breakdown.run_settings(tmp_path / "checkpoint" / "elsewhere" / "model.zip") == {}

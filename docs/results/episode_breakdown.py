@@ -12,6 +12,7 @@ model or a run's checkpoint (``checkpoint/model.zip``):
 from __future__ import annotations
 
 import argparse
+import json
 import numbers
 import pathlib
 
@@ -28,6 +29,15 @@ def reward_terms(info: dict) -> dict[str, float]:
     agent_infos = info.get("agent_infos")
     source = next(iter(agent_infos.values()), {}) if isinstance(agent_infos, dict) and agent_infos else info
     return {k: float(v) for k, v in source.items() if k.startswith("reward_") and isinstance(v, numbers.Real)}
+
+
+def run_settings(model_path: pathlib.Path) -> dict:
+    """The settings of the run a model belongs to (its ``model.zip`` or ``checkpoint/model.zip``), or {}."""
+    for folder in (model_path.parent, model_path.parent.parent):
+        config = folder / "config.json"
+        if config.is_file():
+            return json.loads(config.read_text()).get("settings", {})
+    return {}
 
 
 def breakdown(model, env: gym.Env, episodes: int, seed: int) -> list[dict[str, float | int | bool | str]]:
@@ -56,7 +66,9 @@ def breakdown(model, env: gym.Env, episodes: int, seed: int) -> list[dict[str, f
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     parser.add_argument("model", type=pathlib.Path, help="a saved model (.zip), e.g. a run's checkpoint/model.zip")
-    parser.add_argument("--env", required=True, help="the env it was trained on")
+    parser.add_argument(
+        "--env", help="the env it was trained on (default: the run's, from the config.json beside the model)"
+    )
     parser.add_argument("--algo", default="maddpg", help="maddpg or dop (default: %(default)s)")
     parser.add_argument("--episodes", type=int, default=3)
     parser.add_argument("--seed", type=int, default=100, help="the first episode's reset seed")
@@ -65,8 +77,13 @@ def main() -> int:
         parser.error(f"{args.model} is not a file: pass a saved model, such as a run's checkpoint/model.zip")
     if args.episodes < 1:
         parser.error(f"--episodes must be >= 1, got {args.episodes}")
+    settings = run_settings(args.model)
+    env_id = args.env or settings.get("env")
+    if env_id is None:
+        parser.error(f"no config.json beside {args.model}: pass --env")
     model = algorithm_class(args.algo).load(args.model, device="cpu")
-    env = gym.make(resolve_env_id(args.env))
+    # The run's own env options (a shorter horizon, say), where the model comes from a run's folder.
+    env = gym.make(resolve_env_id(env_id), **settings.get("env_kwargs", {}))
     rows = breakdown(model, env, args.episodes, args.seed)
     keys = list(dict.fromkeys(key for row in rows for key in row))
     print("| " + " | ".join(keys) + " |")

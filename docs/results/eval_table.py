@@ -23,11 +23,21 @@ def rows(input_dir: pathlib.Path, every: int) -> tuple[list[int], list[tuple[lis
         path = folder / "evaluations.csv"
         if not path.is_file():
             continue
-        returns = {int(r["timesteps"]): float(r["mean_return"]) for r in csv.DictReader(path.open())}
+        with path.open() as file:
+            returns = {int(r["timesteps"]): float(r["mean_return"]) for r in csv.DictReader(file)}
         if not returns:
             continue
+        # An evaluation falls at the first env step at or past its multiple of eval_freq (20,001 with 3 env copies,
+        # say): each column k * every holds the first evaluation at or past it, then the run's last one.
+        kept: dict[int, float] = {}
+        shown: set[int] = set()
+        for t in sorted(returns):
+            if t // every * every not in kept:
+                kept[t // every * every] = returns[t]
+                shown.add(t)
         last = max(returns)
-        kept = {t: v for t, v in returns.items() if t % every == 0 or t == last}
+        if last not in shown:
+            kept[last] = returns[last]
         done = (folder / "done.json").is_file()
         labels = [config["algo"], env_label(config["env"]), config["method"], str(config["seed"]),
                   "finished" if done else f"at {last:,}"]  # fmt: skip

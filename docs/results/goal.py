@@ -133,9 +133,9 @@ def sweep_table(sweep_dir: pathlib.Path, methods: list[str], fixed: str) -> list
         means = {b: robustness.mean_se(robustness.scored(v, floor)[0])[0] for b, v in per_l.items()}
         return robustness.worst_case(means, floor)[2], frozenset(means)
 
-    # A task's sweep is complete when it holds every budget of the sweep (at least two): a loss over fewer says
-    # nothing about robustness.
-    budgets = frozenset(b for per_l in sweep.values() for b in per_l)
+    # A task's sweep is complete when it holds every budget the compared methods were swept at (at least two): a
+    # loss over fewer says nothing about robustness. Other methods in the folder do not count.
+    budgets = frozenset(b for (_, method), per_l in sweep.items() if method in {fixed, *methods} for b in per_l)
     for env in envs:
         reference = loss(env, fixed)
         row = [f"{len(reference[1])}" if reference else "–", f"{reference[0]:.2f}" if reference else "–"]

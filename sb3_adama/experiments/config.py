@@ -184,7 +184,8 @@ def write_fixed_rates(
     actor_lr_norm: ...}`` under ``lr_controller_kwargs`` gets the new rates and ``note`` as its comment; everything
     else in the file, comments included, is kept (``adaptive_direction`` merges ``fixed`` in the repository's
     configs, so it follows). An entry that is an alias of another (``name: *anchor``) first gets lines of its own
-    (``<<: *anchor`` and its own ``lr_controller_kwargs``), so that the other entry keeps its rates.
+    (``<<: *anchor`` and its own ``lr_controller_kwargs``), so that the other entry keeps its rates; one that merges
+    another (``<<: *anchor``) without a ``fixed`` line of its own is refused with what to add.
 
     :param conf_file: the YAML config
     :param env_id: the entry to change
@@ -210,9 +211,11 @@ def _with_fixed_rates(path: pathlib.Path, env_id: str, critic_lr: float, actor_l
     lines = text.splitlines(keepends=True)
     key = rf"^['\"]?{re.escape(env_id)}['\"]?\s*:"
     start = next(i for i, line in enumerate(lines) if re.match(key, line))
-    alias = re.match(rf"{key}\s*\*([\w-]+)\s*(#.*)?$", lines[start])
+    alias = re.match(rf"({key})\s*\*([\w-]+)\s*(#.*)?$", lines[start])
     if alias:
-        lines[start : start + 1] = _own_lines(text, env_id, alias.group(1), entry)
+        # The key as written (quotes included) and its comment stay on the entry's first line.
+        head = alias.group(1) + (f"  {alias.group(3)}" if alias.group(3) else "")
+        lines[start : start + 1] = [f"{head}\n", *_own_lines(text, env_id, alias.group(2), entry)]
     end = next((i for i in range(start + 1, len(lines)) if re.match(r"^[^\s#]", lines[i])), len(lines))
     pattern = re.compile(r"^(\s+fixed:\s*(?:&[\w-]+\s+)?)\{[^}\n]*\}[^\n]*")
     for i in range(start + 1, end):
@@ -230,14 +233,15 @@ def _with_fixed_rates(path: pathlib.Path, env_id: str, critic_lr: float, actor_l
 
 def _own_lines(text: str, env_id: str, anchor: str, entry: dict[str, Any]) -> list[str]:
     """
-    An alias entry's own lines: ``<<: *anchor`` and its ``lr_controller_kwargs``, one line per controller alias.
+    An alias entry's own lines under its key: ``<<: *anchor`` and its ``lr_controller_kwargs``, one line per
+    controller alias.
     A controller whose settings hold the fixed pair merges the new ``fixed`` line (an anchor of its own), as the
     repository's ``adaptive_direction`` does, so that it follows the pair.
     """
     yaml = _require_yaml()
     kwargs = entry.get("lr_controller_kwargs")
     if not isinstance(kwargs, dict) or not isinstance(kwargs.get("fixed"), dict):
-        return [f"{env_id}:\n", f"  <<: *{anchor}\n"]
+        return [f"  <<: *{anchor}\n"]
     own_anchor = re.sub(r"[^\w]+", "-", env_id).strip("-") + "-fixed"
     while f"&{own_anchor}" in text:
         own_anchor += "-"
@@ -252,7 +256,7 @@ def _own_lines(text: str, env_id: str, anchor: str, entry: dict[str, Any]) -> li
         for name, settings in kwargs.items()
         if name != "fixed" and isinstance(settings, dict) and all(settings.get(k) == v for k, v in pair.items())
     }
-    out = [f"{env_id}:\n", f"  <<: *{anchor}\n", "  lr_controller_kwargs:\n"]
+    out = [f"  <<: *{anchor}\n", "  lr_controller_kwargs:\n"]
     for name, settings in kwargs.items():
         if name == "fixed":
             out.append(f"    fixed: {'&' + own_anchor + ' ' if followers else ''}{flow(settings)}\n")
