@@ -253,8 +253,6 @@ class BatchedActors:
         )
         if x.dtype != th.float64 or exact_batched:
             return th.baddbmm(bias, x, weight)
-        if equal:
-            return th.stack([th.addmm(bias[i, 0], x[i], weight[i]) for i in range(len(sizes))])
         out = x.new_zeros((len(sizes), x.shape[1], out_size))
         for i, (n_in, n_out) in enumerate(sizes):
             out[i, :, :n_out] = th.addmm(bias[i, 0, :n_out], x[i, :, :n_in], weight[i, :n_in, :n_out])
