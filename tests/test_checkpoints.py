@@ -217,3 +217,22 @@ def test_a_run_another_process_is_training_is_left_to_it(tmp_path, capsys):
     summary = run_one(spec)  # once the lock is free, the run trains
     assert spec.is_done() and summary["timesteps"] == 600
     assert (spec.path.parent / f".{spec.path.name}.lock").is_file()  # beside the run's folder, not in it
+
+
+def test_a_run_waited_for_is_taken_from_the_process_that_trained_it(tmp_path):
+    """What a grid's re-queued trial does (``wait=True``) while the trial's first worker still trains the run."""
+    import threading
+
+    from sb3_adama.experiments.runner import _train, _training_lock
+
+    spec = spec_for("gt", tmp_path, checkpoint_freq=0, timesteps=600)
+    result: dict = {}
+    with _training_lock(spec) as holder:  # the first worker
+        assert holder is None
+        waiter = threading.Thread(target=lambda: result.update(summary=run_one(spec, wait=True)))
+        waiter.start()
+        waiter.join(timeout=1.0)
+        assert waiter.is_alive() and not spec.path.exists()  # it waits, touching nothing
+        trained = _train(spec, None)
+    waiter.join(timeout=60)
+    assert not waiter.is_alive() and result["summary"] == trained  # the first worker's run, not trained again

@@ -267,7 +267,9 @@ def _objective(search: GridSearch) -> Any:
             # wrote would leave its trial running forever, never re-queued. Record one before any work.
             storage.record_heartbeat(trial._trial_id)
         print(f"trial {trial.number} started: critic_lr={critic_lr:g} actor_lr_norm={actor_lr_norm:g}", flush=True)
-        summaries = [run_one(search.run_spec(critic_lr, actor_lr_norm, seed)) for seed in search.seeds]
+        # A trial re-queued while its first worker still trains it waits for that worker's run (it may only have
+        # missed heartbeats) instead of training the same run twice.
+        summaries = [run_one(search.run_spec(critic_lr, actor_lr_norm, seed), wait=True) for seed in search.seeds]
         score = sum(s["final_mean_return"] for s in summaries) / len(summaries)
         trial.set_user_attr("final_mean_returns", [s["final_mean_return"] for s in summaries])
         trial.set_user_attr("timesteps", sum(s["timesteps"] for s in summaries))

@@ -96,9 +96,10 @@ class RunBusyError(RuntimeError):
 
 
 @contextlib.contextmanager
-def _training_lock(spec: RunSpec):
+def _training_lock(spec: RunSpec, wait: bool = False):
     """
-    Hold the run's lock while training it: yields None when it is ours, else the holder's pid as it wrote it.
+    Hold the run's lock while training it: yields None when it is ours, else the holder's pid as it wrote it
+    (with ``wait``, it blocks until the holder lets go, and is then ours).
     The lock file lies beside the run's folder (``.seed_0.lock``), so that starting the run again, which deletes
     the folder, keeps it; the operating system releases it when its process ends, however it ends. Without POSIX
     locks (Windows), nothing guards the run.
@@ -113,7 +114,7 @@ def _training_lock(spec: RunSpec):
         path.parent.mkdir(parents=True, exist_ok=True)
         with open(path, "a+") as file:
             try:
-                fcntl.flock(file, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                fcntl.flock(file, fcntl.LOCK_EX if wait else fcntl.LOCK_EX | fcntl.LOCK_NB)
             except BlockingIOError:
                 file.seek(0)
                 yield file.read().strip() or "unknown"
@@ -131,21 +132,26 @@ def _training_lock(spec: RunSpec):
                 fcntl.flock(file, fcntl.LOCK_UN)
 
 
-def run_one(spec: RunSpec, report: Callable[[int, float | None], None] | None = None) -> dict[str, Any]:
+def run_one(
+    spec: RunSpec, report: Callable[[int, float | None], None] | None = None, wait: bool = False
+) -> dict[str, Any]:
     """
     Train one run, unless it is finished: then return its summary. An interrupted run continues from its last
     good checkpoint (it says so on stderr, and why it passed over a checkpoint it could not use); without one, its
     folder is deleted and it starts again. A run that another process is training (two commands on one output
-    folder) raises :class:`RunBusyError` and is left to it.
+    folder) raises :class:`RunBusyError` and is left to it, unless ``wait``.
 
     :param spec: the run
     :param report: called with increments of env steps and the latest evaluation return while training (for a
         progress bar)
+    :param wait: when another process trains the run, wait for it to let go, then return the run's summary if it
+        finished, else go on from its last checkpoint (a grid's re-queued trial, whose first worker may still be at
+        it)
     :return: the run's summary (what ``done.json`` holds)
     """
     if spec.is_done():
         return json.loads((spec.path / "done.json").read_text())
-    with _training_lock(spec) as holder:
+    with _training_lock(spec, wait) as holder:
         if holder is not None:
             raise RunBusyError(f"{spec.name} is being trained by another process (pid {holder}): left to it")
         if spec.is_done():  # finished by another process while this one waited for the lock
