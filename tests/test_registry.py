@@ -130,3 +130,41 @@ def test_the_zoo_launcher_takes_a_registry_id(tmp_path):
     )  # fmt: skip
     assert result.returncode == 0, result.stderr[-3000:]
     assert list((tmp_path / "logs" / "maddpg").glob(f"{env_id.replace('/', '-')}_1/*.zip"))
+
+
+@pytest.mark.parametrize("algo", ["MADDPG", "DOP"])
+def test_the_algorithms_take_a_parallel_env_and_any_name_as_sb3_takes_a_gymnasium_env(tmp_path, algo):
+    import sb3_adama
+
+    cls = getattr(sb3_adama, algo)
+    small = dict(learning_starts=20, batch_size=16, buffer_size=500, seed=0)
+    # A PettingZoo parallel env as it is: wrapped as the joint-action env, like the same env behind a name.
+    model = cls("MlpPolicy", ToyTeamEnv(n_agents=3, obs_sizes=[4, 5, 6]), **small)
+    assert isinstance(model.env.envs[0].unwrapped, JointActionWrapper)
+    assert model.policy.n_agents == 3
+    model.learn(60)
+    # Every name the package's tools take, not only Gymnasium ids: a module path, a short name.
+    for name in ("sb3_adama.envs.mpe.going_together_v0", "gt"):
+        named = cls("MlpPolicy", name, **small)
+        assert named.policy.n_agents == 2
+    # mpe2's envs by name are made with their defaults (discrete actions): refused as such, not as unknown names.
+    for name in (installed_simple_spread(), spread_registry_id()):
+        with pytest.raises(ValueError, match="Discrete action space.*continuous_actions=True"):
+            cls("MlpPolicy", name, **small)
+    with pytest.raises(UnknownEnvError, match=f"Closest known names: {spread_registry_id()}"):
+        cls("MlpPolicy", "mpe/simple_sprad-v4", **small)
+    # load(env=...) and set_env take a parallel env too.
+    model.save(tmp_path / "model")
+    loaded = cls.load(tmp_path / "model", env=ToyTeamEnv(n_agents=3, obs_sizes=[4, 5, 6]))
+    loaded.learn(30)
+    loaded.set_env(ToyTeamEnv(n_agents=3, obs_sizes=[4, 5, 6]))
+    assert isinstance(loaded.env.envs[0].unwrapped, JointActionWrapper)
+
+
+def test_an_aec_env_is_refused_with_what_to_do():
+    from pettingzoo.utils.conversions import parallel_to_aec
+
+    from sb3_adama import MADDPG
+
+    with pytest.raises(ValueError, match=r"AEC env.*parallel_env\(\.\.\.\).*aec_to_parallel"):
+        MADDPG("MlpPolicy", parallel_to_aec(ToyTeamEnv()))

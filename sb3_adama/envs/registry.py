@@ -213,6 +213,36 @@ def make_joint_env(env_id: str, **kwargs: Any) -> gym.Env:
     return _wrapped_parallel_env(env_id, kwargs)
 
 
+def as_gymnasium_env(env: Any) -> Any:
+    """
+    An algorithm's ``env`` argument as SB3 takes it: a name of any form of this module's text is made as one
+    joint-action env (:func:`make_joint_env`), a PettingZoo ``ParallelEnv`` is wrapped in
+    :class:`~sb3_adama.envs.wrappers.JointActionWrapper` (with the wrapper's defaults, as for a name), and a PettingZoo
+    AEC env is refused with what to do. Anything else (a Gymnasium env, a ``VecEnv``, ``None``) is returned as it is.
+
+    :param env: the env, or its name
+    :raises UnknownEnvError: a name of none of the known forms
+    :raises ValueError: an AEC env
+    """
+    if isinstance(env, str):
+        return make_joint_env(env)
+    if isinstance(env, gym.Env) or env is None:
+        return env
+    from pettingzoo.utils.env import AECEnv, ParallelEnv
+
+    from sb3_adama.envs.wrappers import JointActionWrapper
+
+    if isinstance(env, AECEnv):
+        raise ValueError(
+            f"{type(env).__name__} is a PettingZoo AEC env; MADDPG trains on parallel envs of cooperating agents. "
+            "Pass the module's `parallel_env(...)` instead, or convert it with "
+            "`pettingzoo.utils.conversions.aec_to_parallel(env)`."
+        )
+    if isinstance(env, ParallelEnv):
+        return JointActionWrapper(env)
+    return env
+
+
 def _wrapped_parallel_env(env_id: str, kwargs: dict[str, Any]) -> gym.Env:
     """``JointActionWrapper`` around a PettingZoo env: the wrapper's arguments to it, the others to the env."""
     from sb3_adama.envs.wrappers import JointActionWrapper

@@ -23,6 +23,7 @@ from sb3_adama.common.lr_controllers import LRController, make_lr_controller
 from sb3_adama.common.optim_directions import update_direction, update_directions
 from sb3_adama.common.utils import is_integer, is_plain_sgd
 from sb3_adama.envs.layout import single_agent_layout
+from sb3_adama.envs.registry import as_gymnasium_env
 from sb3_adama.maddpg.policies import MADDPGPolicy, MlpPolicy, q_values
 
 SelfMADDPG = TypeVar("SelfMADDPG", bound="MADDPG")
@@ -84,7 +85,9 @@ class MADDPG(OffPolicyAlgorithm):
     or a vector env with the same layout); a plain single-agent Box env trains as one agent (DDPG).
 
     :param policy: the policy model to use (``"MlpPolicy"``)
-    :param env: the environment to learn from (if registered in Gymnasium, can be str)
+    :param env: the environment to learn from: a Gymnasium env or vector env, a PettingZoo ``ParallelEnv`` (wrapped
+        in ``JointActionWrapper``), or a name the package's tools take (a Gymnasium id, ``"gt"``, a PettingZoo
+        registry id such as ``"mpe/simple_spread-v4"``, a module path such as ``"mpe2.simple_spread_v4"``)
     :param learning_rate: the learning-rate budget l = l_c + ||l_a|| given to the controller when
         ``lr_controller`` is a name and ``lr_controller_kwargs`` does not set it (``"fixed"``: l_c = ||l_a|| = l / 2)
     :param lr_controller: the learning-rate controller: an ``LRController`` instance or one of the names
@@ -188,7 +191,7 @@ class MADDPG(OffPolicyAlgorithm):
             raise ValueError(f"target_noise_clip must be > 0 (TD3: 0.5), got {target_noise_clip!r}.")
         super().__init__(
             policy,
-            env,
+            as_gymnasium_env(env),
             float(learning_rate),
             buffer_size,
             learning_starts,
@@ -227,6 +230,11 @@ class MADDPG(OffPolicyAlgorithm):
             self._setup_model()
 
     # ------------------------------------------------------------------ set-up and persistence
+
+    @staticmethod
+    def _wrap_env(env: GymEnv, verbose: int = 0, monitor_wrapper: bool = True) -> VecEnv:
+        # SB3 wraps every env it is given here (construction, load(env=...), set_env): PettingZoo envs and names first.
+        return OffPolicyAlgorithm._wrap_env(as_gymnasium_env(env), verbose, monitor_wrapper)
 
     def _setup_model(self) -> None:
         saved_random_state = self.__dict__.pop("_saved_random_state", None)
