@@ -5,6 +5,7 @@ import subprocess
 import sys
 
 import gymnasium as gym
+import numpy as np
 import pettingzoo
 import pytest
 import yaml
@@ -143,6 +144,18 @@ def test_the_algorithms_take_a_parallel_env_and_any_name_as_sb3_takes_a_gymnasiu
     assert isinstance(model.env.envs[0].unwrapped, JointActionWrapper)
     assert model.policy.n_agents == 3
     model.learn(60)
+    # predict takes the parallel env's observation dict and gives each agent's action, as the joint predict would.
+    raw = ToyTeamEnv(n_agents=3, obs_sizes=[4, 5, 6], action_sizes=[2, 3, 2])
+    acting = cls("MlpPolicy", raw, **small)
+    observations, _ = raw.reset(seed=3)
+    actions, _ = acting.predict(observations, deterministic=True)
+    assert {agent: a.shape for agent, a in actions.items()} == {"agent_0": (2,), "agent_1": (3,), "agent_2": (2,)}
+    joint = np.concatenate([observations[agent] for agent in raw.possible_agents])
+    expected, _ = acting.predict(joint, deterministic=True)
+    assert np.array_equal(np.concatenate([actions[agent] for agent in raw.possible_agents]), expected)
+    raw.step(actions)
+    with pytest.raises(ValueError, match=r"model's agents are \['agent_0', 'agent_1', 'agent_2'\]"):
+        acting.predict({"agent_0": observations["agent_0"]})
     # Every name the package's tools take, not only Gymnasium ids: a module path, a short name.
     for name in ("sb3_adama.envs.mpe.going_together_v0", "gt"):
         named = cls("MlpPolicy", name, **small)

@@ -325,6 +325,42 @@ class MADDPG(OffPolicyAlgorithm):
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         return ["policy", "policy.critic_optimizer", "policy.actors_optimizer"], []
 
+    # ------------------------------------------------------------------ acting
+
+    def predict(
+        self,
+        observation: np.ndarray | dict[str, np.ndarray],
+        state: tuple[np.ndarray, ...] | None = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = False,
+    ) -> tuple[np.ndarray | dict[str, np.ndarray], tuple[np.ndarray, ...] | None]:
+        """
+        SB3's ``predict`` (the joint action for a joint observation), and for a PettingZoo parallel env's observation,
+        a dict of each agent's observation, a dict of each agent's action (flat, in its action box), to pass to
+        its ``step``. Only the agents' own observations are read: a global state the critic sees is not needed.
+        """
+        if not isinstance(observation, dict):
+            return super().predict(observation, state, episode_start, deterministic)
+        layout = self.policy.agent_layout
+        agents, obs_slices = layout["agents"], layout["obs_slices"]
+        if set(observation) != set(agents):
+            raise ValueError(
+                f"predict got a dict of observations for {sorted(observation)}, but the model's agents are {agents}: "
+                "give one observation per agent (a PettingZoo parallel env's observation dict), or the joint "
+                "observation as one array."
+            )
+        joint = np.zeros(self.observation_space.shape, dtype=np.float32)
+        for agent, (start, stop) in zip(agents, obs_slices):
+            own = np.asarray(observation[agent], dtype=np.float32).reshape(-1)
+            if own.size != stop - start:
+                raise ValueError(
+                    f"Agent {agent!r}'s observation has {own.size} values, the model's actor for it reads "
+                    f"{stop - start} (one unbatched observation per agent)."
+                )
+            joint[start:stop] = own
+        actions, state = super().predict(joint, state, episode_start, deterministic)
+        return {agent: actions[start:stop] for agent, (start, stop) in zip(agents, layout["action_slices"])}, state
+
     # ------------------------------------------------------------------ exploration and collection
 
     @property
