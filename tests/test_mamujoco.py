@@ -253,3 +253,14 @@ def test_the_learning_configs_build_what_they_say_and_train(algo, tmp_path):
             assert model.policy.n_critics == 1 and model.action_noise is None
         model.learn(160)
         assert all(th.isfinite(p).all() for p in model.policy.parameters())
+
+
+def test_coupled_halfcheetah_builds_or_is_refused_naming_the_upstream_cause():
+    # MaMuJoCo's CoupledHalfCheetah indexes data.ten_J as a dense matrix; mujoco 4 stores it sparse.
+    try:
+        env = make_mamujoco_env("CoupledHalfCheetah", "1p1", max_episode_steps=20)
+    except ValueError as error:
+        assert "ten_J" in str(error) and "Use another scenario" in str(error)
+    else:
+        env.reset(seed=0)
+        env.step(env.action_space.sample())

@@ -111,6 +111,14 @@ def make_mamujoco_env(
             scenario, agent_conf, agent_obsk=agent_obsk, render_mode=render_mode, **env_kwargs
         )
     except Exception as error:
+        if scenario == "CoupledHalfCheetah" and isinstance(error, IndexError):
+            import mujoco
+
+            raise ValueError(
+                f"MaMuJoCo's CoupledHalfCheetah cannot be built with mujoco {mujoco.__version__}: it reads the "
+                "tendon Jacobian `data.ten_J` as a dense matrix (in its observation and at every reset), which this "
+                "mujoco stores sparse. Use another scenario, or a mujoco release that stores `ten_J` dense."
+            ) from error
         if str(error).startswith("UNKNOWN partitioning config"):
             raise ValueError(
                 f"MaMuJoCo has no agent configuration {agent_conf!r} for {scenario}: use one it lists (for example "
