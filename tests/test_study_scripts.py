@@ -188,3 +188,29 @@ def test_the_episode_breakdown_reads_the_runs_settings_beside_the_model(tmp_path
     assert breakdown.run_settings(tmp_path / "checkpoint" / "model.zip") == settings
     assert breakdown.run_settings(tmp_path / "model.zip") == settings
     assert breakdown.run_settings(tmp_path / "checkpoint" / "elsewhere" / "model.zip") == {}
+
+
+def test_the_budget_sweeps_goal_compares_worst_case_losses_over_all_budgets(tmp_path, capsys):
+    robustness = load("robustness")
+    # Fixed Adam loses 6 over the sweep; the candidate 1.5 (at most a third: met) where it has every budget.
+    assert robustness.against_reference({0.01: -13.0, 0.1: -14.5}, {0.01: -13.0, 0.1: -19.0}, [0.01, 0.1], -21.6) == (
+        "1.50 against 6.00, yes"
+    )
+    assert robustness.against_reference({0.01: -13.0, 0.1: -16.0}, {0.01: -13.0, 0.1: -19.0}, [0.01, 0.1], -21.6) == (
+        "3.00 against 6.00, no"
+    )
+    assert robustness.against_reference({0.01: -13.0}, {0.01: -13.0, 0.1: -19.0}, [0.01, 0.1], None) == (
+        "incomplete (1 of 2 budgets)"
+    )
+    header = "algo,env,method,seed,timesteps,episodes,n_updates,final_mean_return,final_std_return,best_mean_return,"
+    for budget, fixed, adama in (("0.01", -13.0, -13.0), ("0.1", -19.0, -14.0)):
+        (tmp_path / f"l_{budget}").mkdir()
+        rows = [
+            f"maddpg,sb3_adama/GoingTogether-v0,{m},0,1,1,1,{r},0,0,1"
+            for m, r in (("adam_fixed", fixed), ("adama_adam", adama))
+        ]
+        (tmp_path / f"l_{budget}" / "summary.csv").write_text(header + "wall_time_s\n" + "\n".join(rows) + "\n")
+    robustness.main([str(tmp_path), "--budgets", "0.01,0.1"])
+    assert "| GT | adama_adam | 1.00 against 6.00, yes |" in capsys.readouterr().out
+    robustness.main([str(tmp_path)])  # the five budgets: not all run
+    assert "| GT | adama_adam | incomplete (2 of 5 budgets) |" in capsys.readouterr().out

@@ -5,10 +5,12 @@ each method's worst-case loss over the sweep relative to its best.
     python docs/results/robustness.py runs/study/lsweep --figures docs/results/figures/lsweep
 
 The input holds one `experiments run` output folder per budget, named ``l_<value>`` (``run_study.sh lsweep``).
-Prints two Markdown tables: the final return (mean over seeds ± standard error) of every method at every l, and per
+Prints three Markdown tables: the final return (mean over seeds ± standard error) of every method at every l, and per
 method its best and worst mean over the sweep, the loss ``best - worst``, and that loss as a fraction of the best's
 distance to the random-action floor (``docs/results/tables/random.md``): 0 is a method whose budget does not matter,
-1 one that falls to random at its worst l. With ``--figures``, one figure per task: return against l (log axis).
+1 one that falls to random at its worst l; and each method's loss against the reference's (``--reference``, fixed
+Adam), issue 15's goal being at most a third of it over all of ``--budgets``. With ``--figures``, one figure per
+task: return against l (log axis).
 A run that diverged (its final return is NaN: its parameters became NaN) counts at the random floor, no better than
 acting at random, and its cell says how many diverged.
 """
@@ -77,11 +79,34 @@ def worst_case(means: dict[float, float], floor: float | None) -> tuple[float, f
     return best, worst, loss, relative
 
 
-def main() -> None:
+def against_reference(
+    means: dict[float, float], reference: dict[float, float], budgets: list[float], floor: float | None
+) -> str:
+    """
+    Issue 15's second goal for one method in one task: its worst-case loss over the sweep at most a third of the
+    reference's (fixed Adam's). "incomplete" until both have every budget of the sweep.
+    """
+    missing = [b for b in budgets if b not in means or b not in reference]
+    if missing:
+        return f"incomplete ({len(budgets) - len(missing)} of {len(budgets)} budgets)"
+    loss, reference_loss = worst_case(means, floor)[2], worst_case(reference, floor)[2]
+    met = loss <= reference_loss / 3
+    return f"{loss:.2f} against {reference_loss:.2f}, {'yes' if met else 'no'}"
+
+
+def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("input", type=pathlib.Path, help="the folder holding l_<value>/ run folders")
     parser.add_argument("--figures", type=pathlib.Path, help="write one PNG per task here")
-    args = parser.parse_args()
+    parser.add_argument(
+        "--reference", default="adam_fixed",
+        help="the method whose worst-case loss the others must cut to a third (issue 15's goal; default adam_fixed)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--budgets", default="0.001,0.003,0.01,0.03,0.1",
+        help="the sweep's budgets: the goal is judged only where both methods have all of them (issue 15's five)",
+    )  # fmt: skip
+    args = parser.parse_args(argv)
     sweep = load_sweep(args.input)
     if not sweep:
         raise SystemExit(f"No finished run under {args.input}/l_*/summary.csv.")
@@ -120,6 +145,24 @@ def main() -> None:
                 f"| {env_label(env)} | {method} | {len(means)} | {best:.2f} ({at[best]:g}) | {worst:.2f} "
                 f"({at[worst]:g}) | {loss:.2f} | {rel} |"
             )
+    goal_budgets = [float(b) for b in args.budgets.split(",")]
+    print()
+    print(f"Worst-case loss against {args.reference}'s (the goal: at most a third of it):")
+    print()
+    print("| env | method | loss against the reference's, goal met |")
+    print("|---|---|---|")
+    for env in envs:
+        floor = floors.get(env_label(env))
+        per_method = {
+            method: {budget: mean_se(scored(values, floor)[0])[0] for budget, values in per_l.items()}
+            for (e, method), per_l in sorted(sweep.items())
+            if e == env
+        }
+        reference = per_method.get(args.reference, {})
+        for method, means in per_method.items():
+            if method != args.reference:
+                verdict = against_reference(means, reference, goal_budgets, floor)
+                print(f"| {env_label(env)} | {method} | {verdict} |")
     if args.figures is not None:
         import matplotlib
 
