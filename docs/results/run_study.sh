@@ -308,7 +308,24 @@ save)
     find "$OUT" -name '*.db' | while read -r db; do
         target="docs/results/raw/${db#"$OUT"/}"
         mkdir -p "$(dirname "$target")"
-        $PY -c "import sqlite3, sys; sqlite3.connect(sys.argv[1]).backup(sqlite3.connect(sys.argv[2]))" "$db" "$target"
+        # A backup into the target would change its bytes (SQLite's change counter) even with the same trials:
+        # the target is replaced only when its content differs, so that a snapshot commits no unchanged database.
+        $PY - "$db" "$target" <<'PY'
+import os, sqlite3, sys
+source, target = sys.argv[1], sys.argv[2]
+fresh = target + ".tmp"
+if os.path.exists(fresh):
+    os.remove(fresh)
+with sqlite3.connect(source) as src, sqlite3.connect(fresh) as dst:
+    src.backup(dst)
+def dump(path):
+    with sqlite3.connect(path) as connection:
+        return list(connection.iterdump())
+if os.path.exists(target) and dump(target) == dump(fresh):
+    os.remove(fresh)
+else:
+    os.replace(fresh, target)
+PY
     done
     ;;
 restore)
