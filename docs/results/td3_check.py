@@ -11,7 +11,8 @@ if neither does, the budget is.
 
     python docs/results/td3_check.py --timesteps 100000 --output runs/study/td3_check > docs/results/tables/td3_check.md
 
-A method whose ``<output>/<method>.csv`` holds its last evaluation is not trained again (the stage resumes by
+``--learning-rate`` and ``--learning-starts`` change both learners alike (TD3's authors use 3e-4 and 25,000). A
+method whose ``<output>/<method>.csv`` holds its last evaluation is not trained again (the stage resumes by
 method); the table is printed from the CSVs.
 """
 
@@ -39,25 +40,27 @@ def make_env(seed: int):
     return env
 
 
-def make_model(method: str, env, seed: int):
+def make_model(method: str, env, seed: int, learning_rate: float = 1e-3, learning_starts: int = 5000):
     import torch as th
     from stable_baselines3 import TD3
     from stable_baselines3.common.noise import NormalActionNoise
 
     dims = env.action_space.shape[0]
     noise = NormalActionNoise(np.zeros(dims), 0.1 * np.ones(dims))
+    settings = {**SETTINGS, "learning_starts": learning_starts}
     if method == "sb3_td3":
         return TD3(
-            "MlpPolicy", env, learning_rate=1e-3, action_noise=noise, policy_kwargs=dict(net_arch=[256, 256]),
-            seed=seed, **SETTINGS, **TD3_SETTINGS,
+            "MlpPolicy", env, learning_rate=learning_rate, action_noise=noise, policy_kwargs=dict(net_arch=[256, 256]),
+            seed=seed, **settings, **TD3_SETTINGS,
         )  # fmt: skip
     from sb3_adama import MADDPG
 
     return MADDPG(
-        "MlpPolicy", env, lr_controller="fixed", lr_controller_kwargs=dict(critic_lr=1e-3, actor_lr_norm=1e-3),
+        "MlpPolicy", env, lr_controller="fixed",
+        lr_controller_kwargs=dict(critic_lr=learning_rate, actor_lr_norm=learning_rate),
         action_noise=noise, exploration_initial_eps=0.0, exploration_final_eps=0.0, exploration_episodes=0,
         policy_kwargs=dict(net_arch=[256, 256], optimizer_class=th.optim.Adam, n_critics=2),
-        seed=seed, **SETTINGS, **TD3_SETTINGS,
+        seed=seed, **settings, **TD3_SETTINGS,
     )  # fmt: skip
 
 
@@ -75,11 +78,12 @@ def evaluate(model, env, episodes: int) -> tuple[float, float]:
     return float(np.mean(returns)), float(np.std(returns))
 
 
-def train(method: str, timesteps: int, eval_freq: int, episodes: int, seed: int, path: pathlib.Path) -> None:
+def train(method: str, args: argparse.Namespace, path: pathlib.Path) -> None:
     from stable_baselines3.common.callbacks import BaseCallback
 
+    seed, eval_freq, episodes = args.seed, args.eval_freq, args.eval_episodes
     env, eval_env = make_env(seed), make_env(seed + 1000)
-    model = make_model(method, env, seed)
+    model = make_model(method, env, seed, args.learning_rate, args.learning_starts)
     rows = [("timesteps", "mean_return", "std_return", "wall_time_s")]
     start = time.time()
 
@@ -91,7 +95,7 @@ def train(method: str, timesteps: int, eval_freq: int, episodes: int, seed: int,
             return True
 
     rows.append((0, *evaluate(model, eval_env, episodes), 0.0))
-    model.learn(timesteps, callback=Evaluate())
+    model.learn(args.timesteps, callback=Evaluate())
     tmp = path.with_suffix(".tmp")
     with open(tmp, "w", newline="") as file:
         csv.writer(file).writerows(rows)
@@ -104,6 +108,8 @@ def main() -> None:
     parser.add_argument("--eval-freq", type=int, default=10_000)
     parser.add_argument("--eval-episodes", type=int, default=10)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--learning-rate", type=float, default=1e-3, help="every network's (Adam) rate")
+    parser.add_argument("--learning-starts", type=int, default=5000, help="uniform random steps before learning")
     parser.add_argument("--methods", default=",".join(METHODS), help=f"a subset of {','.join(METHODS)}")
     parser.add_argument("--output", type=pathlib.Path, required=True)
     args = parser.parse_args()
@@ -115,7 +121,7 @@ def main() -> None:
     for method in methods:
         path = args.output / f"{method}.csv"
         if not path.is_file():
-            train(method, args.timesteps, args.eval_freq, args.eval_episodes, args.seed, path)
+            train(method, args, path)
     tables = {m: list(csv.DictReader(open(args.output / f"{m}.csv"))) for m in methods}
     steps = [row["timesteps"] for row in tables[methods[0]]]
     print("| steps | " + " | ".join(methods) + " |")
