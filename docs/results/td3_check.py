@@ -13,14 +13,17 @@ if neither does, the budget is.
 
 ``--learning-rate`` and ``--learning-starts`` change both learners alike (TD3's authors use 3e-4 and 25,000). A
 method whose ``<output>/<method>.csv`` holds its last evaluation is not trained again (the stage resumes by
-method); the table is printed from the CSVs.
+method); the table is printed from the CSVs. With ``--checkpoint-freq`` a method interrupted mid-run goes on from
+its last checkpoint.
 """
 
 from __future__ import annotations
 
 import argparse
 import csv
+import json
 import pathlib
+import shutil
 import time
 
 import numpy as np
@@ -40,14 +43,17 @@ def make_env(seed: int):
     return env
 
 
-def make_model(method: str, env, seed: int, learning_rate: float = 1e-3, learning_starts: int = 5000):
+def make_model(
+    method: str, env, seed: int, learning_rate: float = 1e-3, learning_starts: int = 5000, buffer_size: int = 1_000_000
+):
     import torch as th
     from stable_baselines3 import TD3
     from stable_baselines3.common.noise import NormalActionNoise
 
     dims = env.action_space.shape[0]
     noise = NormalActionNoise(np.zeros(dims), 0.1 * np.ones(dims))
-    settings = {**SETTINGS, "learning_starts": learning_starts}
+    # A buffer that holds the whole run samples as the entry's 10^6 one does while that is not full.
+    settings = {**SETTINGS, "learning_starts": learning_starts, "buffer_size": buffer_size}
     if method == "sb3_td3":
         return TD3(
             "MlpPolicy", env, learning_rate=learning_rate, action_noise=noise, policy_kwargs=dict(net_arch=[256, 256]),
@@ -79,27 +85,63 @@ def evaluate(model, env, episodes: int) -> tuple[float, float]:
 
 
 def train(method: str, args: argparse.Namespace, path: pathlib.Path) -> None:
+    """
+    Train one method, its evaluations into ``path`` when it finishes. With ``--checkpoint-freq``, the model, its
+    replay buffer and the evaluations so far are saved every so many steps beside ``path``, and a later call goes on
+    from there (an episode under way is restarted; the generators are not restored, so a resumed run is not
+    bit-identical to an uninterrupted one).
+    """
+    from stable_baselines3 import TD3
     from stable_baselines3.common.callbacks import BaseCallback
+
+    from sb3_adama import MADDPG
 
     seed, eval_freq, episodes = args.seed, args.eval_freq, args.eval_episodes
     env, eval_env = make_env(seed), make_env(seed + 1000)
-    model = make_model(method, env, seed, args.learning_rate, args.learning_starts)
-    rows = [("timesteps", "mean_return", "std_return", "wall_time_s")]
-    start = time.time()
+    checkpoint = path.with_name(f".{method}.checkpoint")
+    previous = checkpoint.with_name(checkpoint.name + ".prev")
+    saved = next((folder for folder in (checkpoint, previous) if (folder / "state.json").is_file()), None)
+    if saved is not None:
+        state = json.loads((saved / "state.json").read_text())
+        model = (TD3 if method == "sb3_td3" else MADDPG).load(saved / "model.zip", env=env)
+        model.load_replay_buffer(saved / "buffer.pkl")
+        rows, wall = state["rows"], state["wall_time_s"]
+        print(f"{method}: going on from {model.num_timesteps:,} of {args.timesteps:,} steps", flush=True)
+    else:
+        model = make_model(method, env, seed, args.learning_rate, args.learning_starts, args.timesteps)
+        rows, wall = [["timesteps", "mean_return", "std_return", "wall_time_s"]], 0.0
+        rows.append([0, *evaluate(model, eval_env, episodes), 0.0])
+    start = time.time() - wall
+
+    def save_checkpoint() -> None:
+        fresh = checkpoint.with_name(checkpoint.name + ".tmp")
+        shutil.rmtree(fresh, ignore_errors=True)
+        fresh.mkdir(parents=True)
+        model.save(fresh / "model.zip")
+        model.save_replay_buffer(fresh / "buffer.pkl")
+        state = {"rows": rows, "wall_time_s": round(time.time() - start, 1)}
+        (fresh / "state.json").write_text(json.dumps(state))
+        shutil.rmtree(previous, ignore_errors=True)
+        if checkpoint.exists():
+            checkpoint.rename(previous)
+        fresh.rename(checkpoint)
+        shutil.rmtree(previous, ignore_errors=True)
 
     class Evaluate(BaseCallback):
         def _on_step(self) -> bool:
             if self.num_timesteps % eval_freq == 0:
-                rows.append((self.num_timesteps, *evaluate(model, eval_env, episodes), round(time.time() - start, 1)))
+                rows.append([self.num_timesteps, *evaluate(model, eval_env, episodes), round(time.time() - start, 1)])
                 print(f"{method} {rows[-1]}", flush=True)
+            if args.checkpoint_freq and self.num_timesteps % args.checkpoint_freq == 0:
+                save_checkpoint()
             return True
 
-    rows.append((0, *evaluate(model, eval_env, episodes), 0.0))
-    model.learn(args.timesteps, callback=Evaluate())
+    model.learn(args.timesteps - model.num_timesteps, callback=Evaluate(), reset_num_timesteps=False)
     tmp = path.with_suffix(".tmp")
     with open(tmp, "w", newline="") as file:
         csv.writer(file).writerows(rows)
     tmp.replace(path)  # only a finished method's CSV exists
+    shutil.rmtree(checkpoint, ignore_errors=True)
 
 
 def main() -> None:
@@ -110,6 +152,7 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--learning-rate", type=float, default=1e-3, help="every network's (Adam) rate")
     parser.add_argument("--learning-starts", type=int, default=5000, help="uniform random steps before learning")
+    parser.add_argument("--checkpoint-freq", type=int, default=0, help="a resumable checkpoint every so many steps")
     parser.add_argument("--methods", default=",".join(METHODS), help=f"a subset of {','.join(METHODS)}")
     parser.add_argument("--output", type=pathlib.Path, required=True)
     args = parser.parse_args()
