@@ -304,7 +304,7 @@ save)
     # Small files only (configs, evaluations, done markers, trials); the Optuna database through SQLite's
     # backup, which is consistent even while a grid worker writes to it.
     mkdir -p docs/results/raw
-    tar -C "$OUT" --exclude=tb --exclude=model.zip --exclude='*.db' --exclude='checkpoint*' --exclude='.*.lock' -cf - . | tar -C docs/results/raw -xf -
+    tar -C "$OUT" --exclude=tb --exclude=model.zip --exclude='*.db' --exclude='checkpoint*' --exclude='.*.checkpoint*' --exclude='.*.lock' -cf - . | tar -C docs/results/raw -xf -
     find "$OUT" -name '*.db' | while read -r db; do
         target="docs/results/raw/${db#"$OUT"/}"
         mkdir -p "$(dirname "$target")"
