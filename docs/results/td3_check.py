@@ -99,6 +99,7 @@ def train(method: str, args: argparse.Namespace, path: pathlib.Path) -> None:
     seed, eval_freq, episodes = args.seed, args.eval_freq, args.eval_episodes
     env, eval_env = make_env(seed), make_env(seed + 1000)
     checkpoint = path.with_name(f".{method}.checkpoint")
+    partial = path.with_name(f"{method}.partial.csv")
     previous = checkpoint.with_name(checkpoint.name + ".prev")
     saved = next((folder for folder in (checkpoint, previous) if (folder / "state.json").is_file()), None)
     if saved is not None:
@@ -121,6 +122,7 @@ def train(method: str, args: argparse.Namespace, path: pathlib.Path) -> None:
         model.save_replay_buffer(fresh / "buffer.pkl")
         state = {"rows": rows, "wall_time_s": round(time.time() - start, 1)}
         (fresh / "state.json").write_text(json.dumps(state))
+        write_rows(partial, rows)  # the evaluations so far, for a snapshot (the checkpoint is not committed)
         shutil.rmtree(previous, ignore_errors=True)
         if checkpoint.exists():
             checkpoint.rename(previous)
@@ -137,11 +139,36 @@ def train(method: str, args: argparse.Namespace, path: pathlib.Path) -> None:
             return True
 
     model.learn(args.timesteps - model.num_timesteps, callback=Evaluate(), reset_num_timesteps=False)
+    write_rows(path, rows)  # only a finished method's CSV exists
+    shutil.rmtree(checkpoint, ignore_errors=True)
+    partial.unlink(missing_ok=True)
+
+
+def write_rows(path: pathlib.Path, rows: list) -> None:
     tmp = path.with_suffix(".tmp")
     with open(tmp, "w", newline="") as file:
         csv.writer(file).writerows(rows)
-    tmp.replace(path)  # only a finished method's CSV exists
-    shutil.rmtree(checkpoint, ignore_errors=True)
+    tmp.replace(path)
+
+
+def print_table(output: pathlib.Path, methods: list[str]) -> None:
+    """The evaluations by step, a method still training from its last checkpoint's ``<method>.partial.csv``."""
+    tables = {}
+    for method in methods:
+        for name, label in ((f"{method}.csv", method), (f"{method}.partial.csv", f"{method} (training)")):
+            if (output / name).is_file():
+                with open(output / name, newline="") as file:
+                    tables[label] = {int(row["timesteps"]): row for row in csv.DictReader(file)}
+                break
+    steps = sorted({step for table in tables.values() for step in table})
+    print("| steps | " + " | ".join(tables) + " |")
+    print("|---:|" + "---:|" * len(tables))
+    for step in steps:
+        cells = [
+            f"{float(t[step]['mean_return']):,.1f} ± {float(t[step]['std_return']):,.1f}" if step in t else ""
+            for t in tables.values()
+        ]
+        print(f"| {step:,} | " + " | ".join(cells) + " |")
 
 
 def main() -> None:
@@ -155,6 +182,7 @@ def main() -> None:
     parser.add_argument("--checkpoint-freq", type=int, default=0, help="a resumable checkpoint every so many steps")
     parser.add_argument("--methods", default=",".join(METHODS), help=f"a subset of {','.join(METHODS)}")
     parser.add_argument("--output", type=pathlib.Path, required=True)
+    parser.add_argument("--table-only", action="store_true", help="print the table of what is there, train nothing")
     args = parser.parse_args()
     methods = args.methods.split(",")
     unknown = sorted(set(methods) - set(METHODS))
@@ -163,15 +191,9 @@ def main() -> None:
     args.output.mkdir(parents=True, exist_ok=True)
     for method in methods:
         path = args.output / f"{method}.csv"
-        if not path.is_file():
+        if not path.is_file() and not args.table_only:
             train(method, args, path)
-    tables = {m: list(csv.DictReader(open(args.output / f"{m}.csv"))) for m in methods}
-    steps = [row["timesteps"] for row in tables[methods[0]]]
-    print("| steps | " + " | ".join(methods) + " |")
-    print("|---:|" + "---:|" * len(methods))
-    for k, step in enumerate(steps):
-        cells = [f"{float(t[k]['mean_return']):,.1f} ± {float(t[k]['std_return']):,.1f}" for t in tables.values()]
-        print(f"| {int(step):,} | " + " | ".join(cells) + " |")
+    print_table(args.output, methods)
 
 
 if __name__ == "__main__":
