@@ -219,7 +219,7 @@ def test_a_run_another_process_is_training_is_left_to_it(tmp_path, capsys):
     assert (spec.path.parent / f".{spec.path.name}.lock").is_file()  # beside the run's folder, not in it
 
 
-def test_a_run_waited_for_is_taken_from_the_process_that_trained_it(tmp_path):
+def test_a_run_waited_for_is_taken_from_the_process_that_trained_it(tmp_path, capsys):
     """What a grid's re-queued trial does (``wait=True``) while the trial's first worker still trains the run."""
     import threading
 
@@ -236,3 +236,4 @@ def test_a_run_waited_for_is_taken_from_the_process_that_trained_it(tmp_path):
         trained = _train(spec, None)
     waiter.join(timeout=60)
     assert not waiter.is_alive() and result["summary"] == trained  # the first worker's run, not trained again
+    assert f"waiting for process {os.getpid()}, which is training it" in capsys.readouterr().err

@@ -159,7 +159,9 @@ def test_the_algorithms_take_a_parallel_env_and_any_name_as_sb3_takes_a_gymnasiu
     # Every name the package's tools take, not only Gymnasium ids: a module path, a short name.
     for name in ("sb3_adama.envs.mpe.going_together_v0", "gt"):
         named = cls("MlpPolicy", name, **small)
-        assert named.policy.n_agents == 2
+        assert named.policy.n_agents == 2 and named.env.envs[0].render_mode == "rgb_array"  # as SB3 makes a name
+    # Gymnasium's "module:Env-v0" names still reach gym.make.
+    assert cls("MlpPolicy", "gymnasium.envs.classic_control:Pendulum-v1", **small).policy.n_agents == 1
     # mpe2's envs by name are made with their defaults (discrete actions): refused as such, not as unknown names.
     for name in (installed_simple_spread(), spread_registry_id()):
         with pytest.raises(ValueError, match="Discrete action space.*continuous_actions=True"):

@@ -202,6 +202,14 @@ def test_the_budget_sweeps_goal_compares_worst_case_losses_over_all_budgets(tmp_
     assert robustness.against_reference({0.01: -13.0}, {0.01: -13.0, 0.1: -19.0}, [0.01, 0.1], None) == (
         "incomplete (1 of 2 budgets)"
     )
+    # Only the goal's budgets count (an extra l = 1 where the candidate collapses is left out) ...
+    assert robustness.against_reference(
+        {0.01: -13.0, 0.1: -14.5, 1.0: -30.0}, {0.01: -13.0, 0.1: -19.0, 1.0: -19.0}, [0.01, 0.1], -21.6
+    ) == ("1.50 against 6.00, yes")
+    # ... and an infinite loss (diverged, no floor) never meets it.
+    assert robustness.against_reference(
+        {0.01: -13.0, 0.1: -math.inf}, {0.01: -13.0, 0.1: -math.inf}, [0.01, 0.1], None
+    ) == ("inf against inf, no")
     header = "algo,env,method,seed,timesteps,episodes,n_updates,final_mean_return,final_std_return,best_mean_return,"
     for budget, fixed, adama in (("0.01", -13.0, -13.0), ("0.1", -19.0, -14.0)):
         (tmp_path / f"l_{budget}").mkdir()
@@ -214,13 +222,19 @@ def test_the_budget_sweeps_goal_compares_worst_case_losses_over_all_budgets(tmp_
     assert "| GT | adama_adam | 1.00 against 6.00, yes |" in capsys.readouterr().out
     robustness.main([str(tmp_path)])  # the five budgets: not all run
     assert "| GT | adama_adam | incomplete (2 of 5 budgets) |" in capsys.readouterr().out
+    with pytest.raises(SystemExit):
+        robustness.main([str(tmp_path), "--reference", "adam_fxed"])
+    assert "has no runs" in capsys.readouterr().err
 
 
 def test_the_td3_check_gives_sb3s_td3_and_maddpg_the_same_settings():
     pytest.importorskip("gymnasium_robotics", reason="MaMuJoCo (the mujoco extra) is not installed")
     td3_check = load("td3_check")
     env = td3_check.make_env(0)
-    sb3, ours = (td3_check.make_model(m, env, 0, learning_rate=3e-4, learning_starts=25_000) for m in td3_check.METHODS)
+    sb3, ours = (
+        td3_check.make_model(m, env, 0, learning_rate=3e-4, learning_starts=25_000, buffer_size=1000)
+        for m in td3_check.METHODS
+    )
     for name in ("batch_size", "learning_starts", "tau", "gamma", "gradient_steps", "policy_delay",
                  "target_policy_noise", "target_noise_clip"):  # fmt: skip
         assert getattr(sb3, name) == getattr(ours, name), name
@@ -228,3 +242,4 @@ def test_the_td3_check_gives_sb3s_td3_and_maddpg_the_same_settings():
     assert sb3.policy.critic.n_critics == 2 and len(ours.policy.critic.critics) == 2
     assert ours.lr_controller.critic_lr == ours.lr_controller.actor_lr_norm == 3e-4 == sb3.learning_rate
     assert float(sb3.action_noise._sigma[0]) == float(ours.action_noise._sigma[0]) == 0.1
+    env.close()

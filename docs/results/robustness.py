@@ -89,8 +89,10 @@ def against_reference(
     missing = [b for b in budgets if b not in means or b not in reference]
     if missing:
         return f"incomplete ({len(budgets) - len(missing)} of {len(budgets)} budgets)"
-    loss, reference_loss = worst_case(means, floor)[2], worst_case(reference, floor)[2]
-    met = loss <= reference_loss / 3
+    loss = worst_case({b: means[b] for b in budgets}, floor)[2]
+    reference_loss = worst_case({b: reference[b] for b in budgets}, floor)[2]
+    # A loss that is infinite (a diverged run in a task without a random floor) never meets the goal.
+    met = math.isfinite(loss) and loss <= reference_loss / 3
     return f"{loss:.2f} against {reference_loss:.2f}, {'yes' if met else 'no'}"
 
 
@@ -146,6 +148,9 @@ def main(argv: list[str] | None = None) -> None:
                 f"({at[worst]:g}) | {loss:.2f} | {rel} |"
             )
     goal_budgets = [float(b) for b in args.budgets.split(",")]
+    if args.reference not in {method for _, method in sweep}:
+        methods = sorted({m for _, m in sweep})
+        parser.error(f"--reference {args.reference!r} has no runs; the sweep's methods: {methods}")
     print()
     print(f"Worst-case loss against {args.reference}'s (the goal: at most a third of it):")
     print()

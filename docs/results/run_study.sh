@@ -316,10 +316,11 @@ source, target = sys.argv[1], sys.argv[2]
 fresh = target + ".tmp"
 if os.path.exists(fresh):
     os.remove(fresh)
-with sqlite3.connect(source) as src, sqlite3.connect(fresh) as dst:
+import contextlib
+with contextlib.closing(sqlite3.connect(source)) as src, contextlib.closing(sqlite3.connect(fresh)) as dst:
     src.backup(dst)
 def dump(path):
-    with sqlite3.connect(path) as connection:
+    with contextlib.closing(sqlite3.connect(path)) as connection:
         return list(connection.iterdump())
 if os.path.exists(target) and dump(target) == dump(fresh):
     os.remove(fresh)

@@ -104,6 +104,7 @@ def train(method: str, args: argparse.Namespace, path: pathlib.Path) -> None:
     saved = next((folder for folder in (checkpoint, previous) if (folder / "state.json").is_file()), None)
     if saved is not None:
         state = json.loads((saved / "state.json").read_text())
+        check_settings(state.get("settings"), args, saved)
         model = (TD3 if method == "sb3_td3" else MADDPG).load(saved / "model.zip", env=env)
         model.load_replay_buffer(saved / "buffer.pkl")
         rows, wall = state["rows"], state["wall_time_s"]
@@ -120,7 +121,7 @@ def train(method: str, args: argparse.Namespace, path: pathlib.Path) -> None:
         fresh.mkdir(parents=True)
         model.save(fresh / "model.zip")
         model.save_replay_buffer(fresh / "buffer.pkl")
-        state = {"rows": rows, "wall_time_s": round(time.time() - start, 1)}
+        state = {"rows": rows, "wall_time_s": round(time.time() - start, 1), "settings": settings_of(args)}
         (fresh / "state.json").write_text(json.dumps(state))
         write_rows(partial, rows)  # the evaluations so far, for a snapshot (the checkpoint is not committed)
         shutil.rmtree(previous, ignore_errors=True)
@@ -139,9 +140,25 @@ def train(method: str, args: argparse.Namespace, path: pathlib.Path) -> None:
             return True
 
     model.learn(args.timesteps - model.num_timesteps, callback=Evaluate(), reset_num_timesteps=False)
+    path.with_suffix(".settings.json").write_text(json.dumps(settings_of(args)))
     write_rows(path, rows)  # only a finished method's CSV exists
     shutil.rmtree(checkpoint, ignore_errors=True)
     partial.unlink(missing_ok=True)
+
+
+def settings_of(args: argparse.Namespace) -> dict:
+    """What a run's numbers depend on: a run is only continued, or reused, with the same."""
+    keys = ("timesteps", "eval_freq", "eval_episodes", "seed", "learning_rate", "learning_starts")
+    return {key: getattr(args, key) for key in keys}
+
+
+def check_settings(saved: dict | None, args: argparse.Namespace, where: pathlib.Path) -> None:
+    if saved is not None and saved != settings_of(args):
+        changed = sorted(key for key in saved if saved[key] != settings_of(args).get(key))
+        raise SystemExit(
+            f"{where} was trained with other settings ({', '.join(f'{k}={saved[k]}' for k in changed)}): use those, "
+            "or another --output."
+        )
 
 
 def write_rows(path: pathlib.Path, rows: list) -> None:
@@ -189,9 +206,16 @@ def main() -> None:
     if unknown:
         parser.error(f"unknown methods {unknown}: use a subset of {','.join(METHODS)}")
     args.output.mkdir(parents=True, exist_ok=True)
+    if min(args.timesteps, args.eval_freq, args.eval_episodes) < 1 or args.checkpoint_freq < 0:
+        parser.error("--timesteps, --eval-freq and --eval-episodes must be >= 1, --checkpoint-freq >= 0")
     for method in methods:
         path = args.output / f"{method}.csv"
-        if not path.is_file() and not args.table_only:
+        if args.table_only:
+            continue
+        if path.is_file():
+            sidecar = path.with_suffix(".settings.json")
+            check_settings(json.loads(sidecar.read_text()) if sidecar.is_file() else None, args, path)
+        else:
             train(method, args, path)
     print_table(args.output, methods)
 

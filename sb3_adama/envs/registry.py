@@ -215,8 +215,9 @@ def make_joint_env(env_id: str, **kwargs: Any) -> gym.Env:
 
 def as_gymnasium_env(env: Any) -> Any:
     """
-    An algorithm's ``env`` argument as SB3 takes it: a name of any form of this module's text is made as one
-    joint-action env (:func:`make_joint_env`), a PettingZoo ``ParallelEnv`` is wrapped in
+    An algorithm's ``env`` argument as SB3 takes it: a Gymnasium id (also ``"gt"`` and the other forms that resolve
+    to one, and ``"module:Env-v0"``) is left to SB3 as that id; any other name of this module's text is made as one
+    joint-action env (:func:`make_joint_env`); a PettingZoo ``ParallelEnv`` is wrapped in
     :class:`~sb3_adama.envs.wrappers.JointActionWrapper` (with the wrapper's defaults, as for a name), and a PettingZoo
     AEC env is refused with what to do. Anything else (a Gymnasium env, a ``VecEnv``, ``None``) is returned as it is.
 
@@ -225,7 +226,18 @@ def as_gymnasium_env(env: Any) -> Any:
     :raises ValueError: an AEC env
     """
     if isinstance(env, str):
-        return make_joint_env(env)
+        try:
+            env_id = resolve_env_id(env)
+        except UnknownEnvError:
+            if ":" in env:  # "module:Env-v0": Gymnasium imports the module, and SB3 makes the env
+                return env
+            raise
+        if env_id in gym.registry:
+            return env_id  # SB3 makes it, as for any Gymnasium id (render_mode="rgb_array", for videos)
+        try:  # as SB3 makes a Gymnasium env by name, with frames for videos where the env can render them
+            return make_joint_env(env_id, render_mode="rgb_array")
+        except TypeError:
+            return make_joint_env(env_id)
     if isinstance(env, gym.Env) or env is None:
         return env
     from pettingzoo.utils.env import AECEnv, ParallelEnv

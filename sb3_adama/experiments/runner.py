@@ -114,11 +114,15 @@ def _training_lock(spec: RunSpec, wait: bool = False):
         path.parent.mkdir(parents=True, exist_ok=True)
         with open(path, "a+") as file:
             try:
-                fcntl.flock(file, fcntl.LOCK_EX if wait else fcntl.LOCK_EX | fcntl.LOCK_NB)
+                fcntl.flock(file, fcntl.LOCK_EX | fcntl.LOCK_NB)
             except BlockingIOError:
                 file.seek(0)
-                yield file.read().strip() or "unknown"
-                return
+                holder = file.read().strip() or "unknown"
+                if not wait:
+                    yield holder
+                    return
+                print(f"{spec.name}: waiting for process {holder}, which is training it", file=sys.stderr, flush=True)
+                fcntl.flock(file, fcntl.LOCK_EX)
             try:
                 if not path.exists() or os.stat(path).st_ino != os.fstat(file.fileno()).st_ino:
                     continue  # the file was deleted (with its folder) after we opened it: lock the one there now

@@ -9,6 +9,7 @@ from typing import Any, ClassVar, NamedTuple, TypeVar
 import numpy as np
 import torch as th
 from gymnasium import spaces
+from stable_baselines3.common.base_class import maybe_make_env
 from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.noise import ActionNoise
@@ -234,7 +235,7 @@ class MADDPG(OffPolicyAlgorithm):
     @staticmethod
     def _wrap_env(env: GymEnv, verbose: int = 0, monitor_wrapper: bool = True) -> VecEnv:
         # SB3 wraps every env it is given here (construction, load(env=...), set_env): PettingZoo envs and names first.
-        return OffPolicyAlgorithm._wrap_env(as_gymnasium_env(env), verbose, monitor_wrapper)
+        return OffPolicyAlgorithm._wrap_env(maybe_make_env(as_gymnasium_env(env), verbose), verbose, monitor_wrapper)
 
     def _setup_model(self) -> None:
         saved_random_state = self.__dict__.pop("_saved_random_state", None)
