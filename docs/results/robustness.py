@@ -112,9 +112,17 @@ def main(argv: list[str] | None = None) -> None:
     sweep = load_sweep(args.input)
     if not sweep:
         raise SystemExit(f"No finished run under {args.input}/l_*/summary.csv.")
+    if args.reference not in {method for _, method in sweep}:
+        methods = sorted({m for _, m in sweep})
+        parser.error(f"--reference {args.reference!r} has no runs; the sweep's methods: {methods}")
     budgets = sorted({budget for per_l in sweep.values() for budget in per_l})
     envs = sorted({env for env, _ in sweep}, key=env_sort_key)
     floors = random_floor()
+    # Each method's mean over seeds at each budget, a diverged run counted at the random floor.
+    sweep_means = {
+        (env, method): {b: mean_se(scored(values, floors.get(env_label(env)))[0])[0] for b, values in per_l.items()}
+        for (env, method), per_l in sweep.items()
+    }
     print("| env | method | " + " | ".join(f"l = {b:g}" for b in budgets) + " |")
     print("|---|---|" + "---:|" * len(budgets))
     for env in envs:
@@ -135,11 +143,9 @@ def main(argv: list[str] | None = None) -> None:
     print("| env | method | budgets | best (l) | worst (l) | loss | loss / (best - random) |")
     print("|---|---|---:|---:|---:|---:|---:|")
     for env in envs:
-        for (e, method), per_l in sorted(sweep.items()):
+        for (e, method), means in sorted(sweep_means.items()):
             if e != env:
                 continue
-            floor = floors.get(env_label(env))
-            means = {budget: mean_se(scored(values, floor)[0])[0] for budget, values in per_l.items()}
             best, worst, loss, relative = worst_case(means, floors.get(env_label(env)))
             at = {value: budget for budget, value in means.items()}
             rel = "–" if relative is None else f"{relative:.2f}"
@@ -148,25 +154,16 @@ def main(argv: list[str] | None = None) -> None:
                 f"({at[worst]:g}) | {loss:.2f} | {rel} |"
             )
     goal_budgets = [float(b) for b in args.budgets.split(",")]
-    if args.reference not in {method for _, method in sweep}:
-        methods = sorted({m for _, m in sweep})
-        parser.error(f"--reference {args.reference!r} has no runs; the sweep's methods: {methods}")
     print()
     print(f"Worst-case loss against {args.reference}'s (the goal: at most a third of it):")
     print()
     print("| env | method | loss against the reference's, goal met |")
     print("|---|---|---|")
     for env in envs:
-        floor = floors.get(env_label(env))
-        per_method = {
-            method: {budget: mean_se(scored(values, floor)[0])[0] for budget, values in per_l.items()}
-            for (e, method), per_l in sorted(sweep.items())
-            if e == env
-        }
-        reference = per_method.get(args.reference, {})
-        for method, means in per_method.items():
-            if method != args.reference:
-                verdict = against_reference(means, reference, goal_budgets, floor)
+        reference = sweep_means.get((env, args.reference), {})
+        for (e, method), means in sorted(sweep_means.items()):
+            if e == env and method != args.reference:
+                verdict = against_reference(means, reference, goal_budgets, floors.get(env_label(env)))
                 print(f"| {env_label(env)} | {method} | {verdict} |")
     if args.figures is not None:
         import matplotlib

@@ -28,9 +28,7 @@ import time
 
 import numpy as np
 
-SETTINGS = dict(
-    buffer_size=1_000_000, batch_size=256, learning_starts=5000, train_freq=1, gradient_steps=1, tau=0.005, gamma=0.99
-)
+SETTINGS = dict(batch_size=256, train_freq=1, gradient_steps=1, tau=0.005, gamma=0.99)
 TD3_SETTINGS = dict(policy_delay=2, target_policy_noise=0.2, target_noise_clip=0.5)
 METHODS = ("sb3_td3", "maddpg_td3")
 
@@ -53,7 +51,7 @@ def make_model(
     dims = env.action_space.shape[0]
     noise = NormalActionNoise(np.zeros(dims), 0.1 * np.ones(dims))
     # A buffer that holds the whole run samples as the entry's 10^6 one does while that is not full.
-    settings = {**SETTINGS, "learning_starts": learning_starts, "buffer_size": buffer_size}
+    settings = dict(SETTINGS, learning_starts=learning_starts, buffer_size=buffer_size)
     if method == "sb3_td3":
         return TD3(
             "MlpPolicy", env, learning_rate=learning_rate, action_noise=noise, policy_kwargs=dict(net_arch=[256, 256]),
