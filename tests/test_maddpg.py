@@ -6,10 +6,10 @@ import pytest
 import torch as th
 from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.callbacks import BaseCallback
-from stable_baselines3.common.vec_env import DummyVecEnv
+from stable_baselines3.common.vec_env import DummyVecEnv, VecFrameStack
 from toy_envs import make_toy_env
 
-from sb3_adama import MADDPG, FixedLR
+from sb3_adama import DOP, MADDPG, FixedLR
 
 FAST = dict(learning_starts=100, batch_size=32, exploration_episodes=20, buffer_size=10_000)
 
@@ -227,6 +227,31 @@ def test_callbacks_and_tensorboard_keys(tmp_path):
     events.Reload()
     tags = set(events.Tags()["scalars"])
     assert {"train/critic_loss", "train/actor_loss", "rollout/ep_rew_mean", "rollout/exploration_rate"} <= tags
+
+
+@pytest.mark.parametrize(
+    "name, value",
+    [
+        ("batch_size", 0), ("batch_size", -5), ("batch_size", 8.5), ("buffer_size", 0), ("learning_starts", -1),
+        ("gradient_steps", 0), ("gamma", "abc"), ("gamma", 1.5), ("tau", 0.0), ("tau", 2.0),
+        ("learning_rate", "0.01"),
+    ],
+)  # fmt: skip
+def test_sizes_and_rates_sb3_leaves_unchecked_are_refused_at_construction(name, value):
+    # Unchecked, batch_size=0 trains on NaN losses and gamma="abc" fails only at the first gradient step.
+    with pytest.raises(ValueError, match=name):
+        MADDPG("MlpPolicy", make_toy_env(), **{name: value})
+    with pytest.raises(ValueError, match=name):
+        DOP("MlpPolicy", make_toy_env(append_state=True), **{name: value})
+
+
+def test_an_observation_wrapper_outside_the_joint_wrapper_is_refused_not_half_read():
+    # VecFrameStack doubles the observation while the agent layout (read from the inner wrapper) describes one
+    # frame: the networks would read only the oldest frame.
+    stacked = VecFrameStack(DummyVecEnv([make_toy_env]), n_stack=2)
+    with pytest.raises(ValueError, match="frame stacking"):
+        MADDPG("MlpPolicy", stacked)
+    MADDPG("MlpPolicy", DummyVecEnv([make_toy_env]))  # the same env without the stacking is fine
 
 
 def test_bad_arguments_raise_clear_errors():

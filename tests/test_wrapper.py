@@ -224,3 +224,50 @@ def test_mpe2_simple_spread_of_the_installed_mpe2_passes_the_checkers():
         _, reward, terminated, truncated, info = env.step(env.action_space.sample())
         assert np.isfinite(reward) and sorted(info["agent_rewards"]) == env.agents
     assert truncated and not terminated
+
+
+class _WrongSizeObservation(ToyTeamEnv):
+    """Declares 4 observation values per agent, returns 1 for agent_0 (numpy would broadcast it silently)."""
+
+    def _obs(self):
+        obs = super()._obs()
+        if "agent_0" in obs:
+            obs["agent_0"] = obs["agent_0"][:1]
+        return obs
+
+
+def test_an_observation_that_does_not_fit_its_declared_space_names_the_agent():
+    env = JointActionWrapper(_WrongSizeObservation())
+    with pytest.raises(ValueError, match="'agent_0'.* 1 values"):
+        env.reset(seed=0)
+
+
+class _MatrixActions(ToyTeamEnv):
+    """Agents whose actions are 2 x 2 boxes, checked by the env as it receives them."""
+
+    def action_space(self, agent):
+        return spaces.Box(-1.0, 1.0, (2, 2), np.float32)
+
+    def step(self, actions):
+        for agent, action in actions.items():
+            assert self.action_space(agent).contains(action), (agent, np.shape(action))
+        return super().step({agent: np.ravel(action) for agent, action in actions.items()})
+
+
+def test_predict_of_an_observation_dict_gives_each_agent_an_action_of_its_own_shape(tmp_path):
+    from sb3_adama import MADDPG
+
+    env = _MatrixActions()
+    model = MADDPG("MlpPolicy", env, learning_starts=8, batch_size=8)
+    assert model.policy.agent_layout["action_shapes"] == [[2, 2], [2, 2]]
+    model.learn(20)
+    observations, _ = env.reset(seed=0)
+    actions, _ = model.predict(observations, deterministic=True)
+    assert all(action.shape == (2, 2) for action in actions.values())
+    env.step(actions)  # the env's own check of its action boxes
+    model.save(tmp_path / "model")
+    loaded = MADDPG.load(tmp_path / "model")  # no env: the shapes come with the saved layout
+    again, _ = loaded.predict(observations, deterministic=True)
+    assert all(np.array_equal(again[agent], actions[agent]) for agent in actions)
+    # Flat actions keep the layout's format of before (no action_shapes key).
+    assert "action_shapes" not in make_toy_env().agent_layout

@@ -6,6 +6,7 @@ agent and a joint critic, and stores it in the policy's constructor parameters s
 can be loaded without an environment.
 """
 
+import math
 from collections.abc import Sequence
 from typing import Any
 
@@ -17,6 +18,7 @@ def make_agent_layout(
     obs_dims: Sequence[int],
     action_dims: Sequence[int],
     state_dim: int | None = None,
+    action_shapes: Sequence[Sequence[int]] | None = None,
 ) -> AgentLayout:
     """
     Describe a joint observation ``[o_1, ..., o_N, (state)]`` and a joint action ``[a_1, ..., a_N]``.
@@ -26,9 +28,11 @@ def make_agent_layout(
     :param action_dims: each agent's (flat) action size
     :param state_dim: size of a global state appended after the agents' observations, or ``None``.
         When given, the critic sees that state; otherwise it sees the concatenated observations.
+    :param action_shapes: each agent's action shape in its own env, when they are not all flat: an agent of a
+        ``Box((2, 2))`` action gets its action back in that shape from ``MADDPG.predict`` of an observation dict
     :return: a plain dict (JSON-stable, as SB3 saves it) with ``agents`` (list of str), ``obs_slices`` and
         ``action_slices`` (lists of ``[start, stop]`` pairs, one per agent) and ``critic_obs_slice`` (one
-        ``[start, stop]`` pair)
+        ``[start, stop]`` pair), and ``action_shapes`` (lists) only when some agent's action is not flat
     """
     if not (len(agents) == len(obs_dims) == len(action_dims)) or len(agents) == 0:
         raise ValueError(
@@ -46,12 +50,19 @@ def make_agent_layout(
         action_slices.append([start, start + int(dim)])
         start += int(dim)
     critic_obs_slice = [0, n_obs] if state_dim is None else [n_obs, n_obs + int(state_dim)]
-    return {
+    layout = {
         "agents": [str(agent) for agent in agents],
         "obs_slices": obs_slices,
         "action_slices": action_slices,
         "critic_obs_slice": critic_obs_slice,
     }
+    if action_shapes is not None:
+        shapes = [[int(n) for n in shape] for shape in action_shapes]
+        if len(shapes) != len(agents) or any(math.prod(shape) != int(dim) for shape, dim in zip(shapes, action_dims)):
+            raise ValueError(f"action_shapes {shapes} do not match the action sizes {list(action_dims)}.")
+        if any(len(shape) != 1 for shape in shapes):
+            layout["action_shapes"] = shapes
+    return layout
 
 
 def single_agent_layout(obs_dim: int, action_dim: int) -> AgentLayout:

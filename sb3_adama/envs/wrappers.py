@@ -153,6 +153,7 @@ class JointActionWrapper(gym.Env):
             [box.shape[0] for box in obs_boxes[: len(self.agents)]],
             [box.shape[0] for box in action_boxes],
             state_dim=state_dim,
+            action_shapes=[space.shape for space in self._agent_action_spaces],
         )
         # Per step, without recomputing: each agent's action slice, shape and dtype, and each observation's slice.
         self._action_parts = [
@@ -173,7 +174,14 @@ class JointActionWrapper(gym.Env):
         joint = np.empty(self._obs_size, dtype=np.float32)
         try:
             for agent, start, stop in self._obs_parts:
-                joint[start:stop] = np.ravel(observations[agent])
+                own = np.ravel(observations[agent])
+                if own.shape[0] != stop - start:
+                    raise ValueError(
+                        f"Agent {agent!r}'s observation has {own.shape[0]} values, but its observation space "
+                        f"{self.parallel_env.observation_space(agent)} has {stop - start}: the env returned an "
+                        "observation that does not fit the space it declares."
+                    )
+                joint[start:stop] = own
         except KeyError:
             missing = [agent for agent in self.agents if agent not in observations]
             raise ValueError(

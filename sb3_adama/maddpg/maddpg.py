@@ -63,6 +63,28 @@ def _is_number(value: Any) -> bool:
     return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
 
 
+def _check_sizes(
+    buffer_size: Any, learning_starts: Any, batch_size: Any, tau: Any, gamma: Any, gradient_steps: Any
+) -> None:
+    """SB3 takes these unchecked and fails (or trains on NaN) much later; refuse them at construction instead."""
+    if not is_integer(batch_size) or batch_size < 1:
+        raise ValueError(f"batch_size must be an integer >= 1 (transitions per gradient step), got {batch_size!r}.")
+    if not is_integer(buffer_size) or buffer_size < 1:
+        raise ValueError(f"buffer_size must be an integer >= 1 (transitions kept), got {buffer_size!r}.")
+    if not is_integer(learning_starts) or learning_starts < 0:
+        raise ValueError(
+            f"learning_starts must be an integer >= 0 (env steps before learning), got {learning_starts!r}."
+        )
+    if not is_integer(gradient_steps) or (gradient_steps < 1 and gradient_steps != -1):
+        raise ValueError(
+            f"gradient_steps must be an integer >= 1, or -1 (as many as env steps collected), got {gradient_steps!r}."
+        )
+    if not _is_number(gamma) or not 0.0 <= gamma <= 1.0:
+        raise ValueError(f"gamma must be a number in [0, 1] (the discount), got {gamma!r}.")
+    if not _is_number(tau) or not 0.0 < tau <= 1.0:
+        raise ValueError(f"tau must be a number in (0, 1] (1: hard target updates), got {tau!r}.")
+
+
 def _group_dots(xs: Sequence[Sequence[th.Tensor]], ys: Sequence[Sequence[th.Tensor]]) -> np.ndarray:
     """<x_k, y_k> for each pair of parameter lists, with one synchronisation for all of them."""
     dots = [
@@ -173,11 +195,17 @@ class MADDPG(OffPolicyAlgorithm):
         device: th.device | str = "auto",
         _init_setup_model: bool = True,
     ) -> None:
-        if callable(learning_rate) or not np.isfinite(learning_rate) or learning_rate <= 0:
+        if (
+            callable(learning_rate)
+            or not _is_number(learning_rate)
+            or not np.isfinite(learning_rate)
+            or learning_rate <= 0
+        ):
             raise ValueError(
                 f"learning_rate must be a positive float (the rate budget l handed to the lr_controller), got "
                 f"{learning_rate!r}. MADDPG's rates come from its lr_controller, not from a schedule."
             )
+        _check_sizes(buffer_size, learning_starts, batch_size, tau, gamma, gradient_steps)
         if target_update_interval < 1:
             raise ValueError(f"target_update_interval must be >= 1, got {target_update_interval}.")
         if not 0.0 <= exploration_final_eps <= 1.0 or not 0.0 <= exploration_initial_eps <= 1.0:
@@ -337,8 +365,8 @@ class MADDPG(OffPolicyAlgorithm):
     ) -> tuple[np.ndarray | dict[str, np.ndarray], tuple[np.ndarray, ...] | None]:
         """
         SB3's ``predict`` (the joint action for a joint observation), and for a PettingZoo parallel env's observation,
-        a dict of each agent's observation, a dict of each agent's action (flat, in its action box), to pass to
-        its ``step``. Only the agents' own observations are read: a global state the critic sees is not needed.
+        a dict of each agent's observation, a dict of each agent's action (in its action box and shape), to pass
+        to its ``step``. Only the agents' own observations are read: a global state the critic sees is not needed.
         """
         if not isinstance(observation, dict):
             return super().predict(observation, state, episode_start, deterministic)
@@ -360,7 +388,11 @@ class MADDPG(OffPolicyAlgorithm):
                 )
             joint[start:stop] = own
         actions, state = super().predict(joint, state, episode_start, deterministic)
-        return {agent: actions[start:stop] for agent, (start, stop) in zip(agents, layout["action_slices"])}, state
+        shapes = layout.get("action_shapes") or [[stop - start] for start, stop in layout["action_slices"]]
+        return {
+            agent: actions[start:stop].reshape(shape)
+            for agent, (start, stop), shape in zip(agents, layout["action_slices"], shapes)
+        }, state
 
     # ------------------------------------------------------------------ exploration and collection
 

@@ -212,8 +212,10 @@ class BatchedActors:
             self._obs_index, self._obs_mask = index, mask
         if not self._equal_actions:
             self._action_index = th.cat(
-                [th.arange(i * self._out_size, i * self._out_size + size, device=reference.device)
-                 for i, size in enumerate(action_sizes)]  # fmt: skip
+                [
+                    th.arange(i * self._out_size, i * self._out_size + size, device=reference.device)
+                    for i, size in enumerate(action_sizes)
+                ]  # fmt: skip
             )
         self._key = self._version()
 
@@ -281,9 +283,7 @@ class JointCritic(nn.Module):
     ) -> None:
         super().__init__()
         self.obs_start, self.obs_stop = (int(i) for i in critic_obs_slice)
-        self.q_net = nn.Sequential(
-            *create_mlp(self.obs_stop - self.obs_start + action_dim, 1, net_arch, activation_fn)
-        )
+        self.q_net = nn.Sequential(*create_mlp(self.obs_stop - self.obs_start + action_dim, 1, net_arch, activation_fn))
 
     def forward(self, obs: th.Tensor, actions: th.Tensor) -> th.Tensor:
         return self.q_net(th.cat([obs[:, self.obs_start : self.obs_stop], actions], dim=1))
@@ -395,11 +395,15 @@ class MADDPGPolicy(BasePolicy):
     def _check_layout(self, layout: AgentLayout) -> None:
         n_obs, n_act = self.observation_space.shape[0], self.action_space.shape[0]
         stops = [stop for _, stop in layout["obs_slices"]] + [layout["critic_obs_slice"][1]]
-        if max(stops) > n_obs or layout["action_slices"][-1][1] != n_act:
+        if max(stops) != n_obs or layout["action_slices"][-1][1] != n_act:
             raise ValueError(
-                f"The agent layout (observation slices {layout['obs_slices']}, action slices "
-                f"{layout['action_slices']}) does not fit the spaces (observation size {n_obs}, action size "
-                f"{n_act}). Build the env with JointActionWrapper so that both agree."
+                f"The agent layout (observation slices {layout['obs_slices']}, critic slice "
+                f"{layout['critic_obs_slice']}, action slices {layout['action_slices']}) does not fit the spaces "
+                f"(observation size {n_obs}, action size {n_act}): part of the observation would reach no network. "
+                "A wrapper outside JointActionWrapper that changes the observation (frame stacking, VecFrameStack, "
+                "a resizing observation wrapper) does this: wrap each agent's observation inside it (on the "
+                "PettingZoo env), or pass policy_kwargs=dict(agent_layout=make_agent_layout(...)) for the new "
+                "observation."
             )
 
     @property
