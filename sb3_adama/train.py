@@ -12,6 +12,7 @@ import torch as th
 
 from sb3_adama.common.utils import parse_key_values  # noqa: F401  (also imported from here)
 from sb3_adama.envs.registry import make_env
+from sb3_adama.experiments.config import evaluate_kwargs_string
 
 # Evaluation episodes are reset from this seed on, whatever the training seed (as the experiment runner's).
 EVAL_SEED = 10_000
@@ -101,6 +102,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="after training, print the policy's mean return over this many episodes next to random actions' on "
         "the same episodes (0: skip; default: %(default)s)",
     )
+    parser.add_argument("--overwrite", action="store_true", help="replace a model already in OUTPUT")
     parser.add_argument("--device", default="auto")
     parser.add_argument("--no-progress-bar", action="store_true", help="hide the progress bar")
     return parser
@@ -114,12 +116,22 @@ def main(argv: list[str] | None = None) -> int:
     try:
         # Bad input (an unknown env, a bad argument) is reported before anything is written.
         hyperparams = parse_key_values(args.hyperparams)
+        for key in ("policy_kwargs", "replay_buffer_kwargs"):  # "dict(net_arch=[64], activation_fn=nn.Tanh)"
+            if isinstance(hyperparams.get(key), str):
+                hyperparams[key] = evaluate_kwargs_string(hyperparams[key], key)
         policy_kwargs = dict(hyperparams.pop("policy_kwargs", {}), optimizer_class=OPTIMIZERS[args.optimizer])
         if args.eval_episodes < 0:
             raise ValueError(f"--eval-episodes must be >= 0, got {args.eval_episodes}.")
+        if args.timesteps < 1:
+            raise ValueError(f"--timesteps must be >= 1, got {args.timesteps}.")
+        output = pathlib.Path(args.output)
+        if (output / "model.zip").exists() and not args.overwrite:
+            raise ValueError(
+                f"{output} already holds a trained model ({output / 'model.zip'}): give another --output, or "
+                "--overwrite to replace it."
+            )
         env_kwargs = parse_key_values(args.env_kwargs)
         env = make_env(args.env, args.n_envs, args.seed, env_kwargs)
-        output = pathlib.Path(args.output)
         model = MADDPG(
             "MlpPolicy",
             env,
@@ -132,15 +144,16 @@ def main(argv: list[str] | None = None) -> int:
             device=args.device,
             **hyperparams,
         )
-    except (ValueError, TypeError) as error:
+    except (ValueError, TypeError, AssertionError) as error:  # SB3 asserts the action space's type
         parser.exit(2, f"{parser.prog}: error: {error}\n")
     output.mkdir(parents=True, exist_ok=True)
-    config = {key: value for key, value in vars(args).items()}
-    (output / "config.json").write_text(json.dumps(config, indent=2))
     from sb3_adama.common.callbacks import LearningRateLogger
 
     model.learn(args.timesteps, callback=LearningRateLogger(), progress_bar=not args.no_progress_bar)
+    # The model and the settings it was trained with are written together, once it is trained.
     model.save(output / "model.zip")
+    config = dict(vars(args), device=str(model.device))
+    (output / "config.json").write_text(json.dumps(config, indent=2))
     print(f"Saved the model to {output / 'model.zip'}; tensorboard logs in {output / 'tb'}", file=sys.stderr)
     if args.eval_episodes > 0:
         print(report_against_random(model, args, env_kwargs))

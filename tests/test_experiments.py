@@ -246,3 +246,27 @@ def test_gaussian_action_noise_from_a_config_as_rl_zoo_reads_it(tmp_path):
         with pytest.raises(ValueError, match=message):
             plan(tmp_path / "bad", hyperparams={**FAST, **bad})
     assert not (tmp_path / "bad").exists()
+
+
+@pytest.mark.parametrize(
+    "option, value, message",
+    [
+        ("--hyperparams", "gama=0.9", "gama"),
+        ("--controller", "m=-1", "m must be"),
+        ("--hyperparams", "gamma=abc", "gamma"),
+    ],
+)
+def test_a_setting_the_algorithm_refuses_is_reported_before_any_run_starts(option, value, message, tmp_path, capsys):
+    argv = ["run", "--env", "gt", "--methods", "adama", "--seeds", "1", "--timesteps", "300", "--eval-freq", "150"]
+    out = tmp_path / "out"
+    with pytest.raises(SystemExit) as refused:
+        main([*argv, "--output", str(out), "--workers", "1", "--no-progress-bar", option, value])
+    assert refused.value.code == 2
+    err = capsys.readouterr().err
+    assert "error:" in err and message in err and "Traceback" not in err
+    assert not out.exists() or not any(out.rglob("config.json"))
+    # With finished runs in the folder, the typo is still what is reported (not "other settings than these").
+    main([*argv, "--output", str(out), "--workers", "1", "--no-progress-bar", "--hyperparams", "batch_size=32"])
+    with pytest.raises(SystemExit):
+        main([*argv, "--output", str(out), "--workers", "1", "--no-progress-bar", option, value])
+    assert message in capsys.readouterr().err

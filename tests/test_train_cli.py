@@ -114,3 +114,50 @@ def test_train_prints_the_policys_return_next_to_random_actions(tmp_path, capsys
     trained, random = (float(value) for value in found)
     assert trained > random  # going together is learnt in a few thousand steps (test_learning.py)
     assert "policy is above random" in out and f"tensorboard --logdir {tmp_path / 'tb'}" in out
+
+
+def _train(out, *extra):
+    argv = ["--timesteps", "200", "--output", str(out), "--eval-episodes", "0", "--no-progress-bar"]
+    return main([*argv, "--hyperparams", "learning_starts=50", "batch_size=16", *extra])
+
+
+def test_a_second_run_into_the_same_output_keeps_the_first_model_unless_told_to_overwrite(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert _train(out) == 0
+    model_bytes, config = (out / "model.zip").read_bytes(), json.loads((out / "config.json").read_text())
+    assert config["device"] == "cpu"  # the device it ran on, not the "auto" it was given
+    # Refused before anything is touched, also when the second run would have failed later (gamma="abc").
+    for extra in ([], ["gamma=abc"], ["--env", "Pendulum-v1"]):
+        with pytest.raises(SystemExit) as refused:
+            _train(out, *extra)
+        assert refused.value.code == 2
+        assert (out / "model.zip").read_bytes() == model_bytes
+        assert json.loads((out / "config.json").read_text()) == config
+    assert "--overwrite" in capsys.readouterr().err
+    assert _train(out, "--env", "Pendulum-v1", "--overwrite") == 0
+    assert json.loads((out / "config.json").read_text())["env"] == "Pendulum-v1"
+    assert MADDPG.load(out / "model.zip").observation_space.shape == (3,)
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["--env", "CartPole-v1"], "Discrete"),  # SB3's assertion on the action space, as one line
+        (["--timesteps", "0"], "--timesteps"),
+        (["--hyperparams", "gamma=abc"], "gamma must be"),
+        (["--hyperparams", "batch_size=0"], "batch_size"),
+    ],
+)
+def test_bad_input_is_one_line_and_writes_nothing(argv, message, tmp_path):
+    command = [sys.executable, "-m", "sb3_adama.train", "--output", str(tmp_path / "out"), "--no-progress-bar", *argv]
+    result = subprocess.run(command, capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    assert result.returncode == 2, result.stderr
+    assert "Traceback" not in result.stderr and message in result.stderr, result.stderr
+    assert not (tmp_path / "out").exists()
+
+
+def test_policy_kwargs_as_the_experiment_runner_and_rl_zoo_write_them(tmp_path):
+    assert _train(tmp_path, "policy_kwargs=dict(net_arch=[16], activation_fn=nn.Tanh)") == 0
+    actor = MADDPG.load(tmp_path / "model.zip").actors[0]
+    assert [m.out_features for m in actor.modules() if hasattr(m, "out_features")][0] == 16
+    assert any(type(m).__name__ == "Tanh" for m in actor.modules())

@@ -91,6 +91,33 @@ def _make_env(spec: RunSpec, n_envs: int, seed: int) -> VecEnv:
     return make_env(spec.env_id, n_envs, seed, dict(spec.env_kwargs))
 
 
+def check_constructible(specs: Sequence[RunSpec]) -> None:
+    """
+    Build the model of every distinct setting of ``specs`` once (seeds aside), before any run starts or any folder
+    is compared or written: a typo in a hyperparameter or a controller argument is then one ``ValueError`` naming
+    the run, not a traceback from a worker after the runs' folders were made.
+    """
+    checked = set()
+    for spec in specs:
+        settings = spec.settings()
+        settings.pop("seed")
+        key = json.dumps(settings, sort_keys=True)
+        if key in checked:
+            continue
+        checked.add(key)
+        env = _make_env(spec, 1, spec.seed)
+        try:
+            n_actions = int(np.prod(env.action_space.shape))
+            algorithm_class(spec.algo)(
+                env=env, seed=spec.seed, device="cpu", verbose=0,
+                **with_action_noise(spec.constructor_kwargs(), n_actions),
+            )  # fmt: skip
+        except (TypeError, ValueError, AssertionError) as error:
+            raise ValueError(f"{spec.name}: {spec.algo.upper()} refuses these settings: {error}") from error
+        finally:
+            env.close()
+
+
 class RunBusyError(RuntimeError):
     """The run is being trained by another process (another command on the same output folder)."""
 
@@ -293,10 +320,12 @@ def run_experiments(
     :param workers: processes training at once (default: one per available core)
     :param progress_bar: show a progress bar of env steps over all runs
     :return: the summaries of the runs finished, in the order of ``specs``; raises ``RuntimeError`` at the end
-        if some runs failed (the others are kept)
+        if some runs failed (the others are kept), and ``ValueError`` before training anything if a setting's model
+        cannot be built (:func:`check_constructible`)
     """
     from tqdm import tqdm
 
+    check_constructible(specs)
     check_finished(specs)
     cores = available_cores()
     workers = workers or cores
