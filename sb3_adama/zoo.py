@@ -48,7 +48,8 @@ usage: python -m sb3_adama.zoo {train,enjoy,plot_train,plot_from_file,all_plots}
 
 rl-baselines3-zoo's scripts, with sb3-adama's algorithms (--algo maddpg, --algo dop) and envs added.
 `python -m sb3_adama.zoo SCRIPT --help` shows the script's own options. train and enjoy show a progress bar
-unless --no-progress is given. Configs: zoo_configs/maddpg.yml, zoo_configs/dop.yml (the paper's Tables 1 and 2).
+unless --no-progress is given. Configs: zoo_configs/maddpg.yml, zoo_configs/dop.yml (the paper's Tables 1 and 2),
+train's default --conf-file for --algo maddpg and --algo dop.
 
 example:
   python -m sb3_adama.zoo train --algo maddpg --env sb3_adama/GoingTogether-v0 \\
@@ -150,6 +151,32 @@ def _resolve_env_argument(args: list[str]) -> list[str]:
     return args
 
 
+def _with_config(args: list[str]) -> list[str]:
+    """
+    ``train``'s config, checked before rl-zoo runs: without ``--conf-file``, the package's own
+    ``zoo_configs/<algo>.yml`` for its algorithms (rl-zoo would look for one of its own and fail); a file that is
+    missing, or has no entry for ``--env``, is a ``ValueError`` here, not a traceback from rl-zoo.
+    """
+    import argparse
+
+    from sb3_adama.experiments.config import ALGORITHMS, default_config, load_entry
+
+    parser = argparse.ArgumentParser(add_help=False)
+    parser.add_argument("--algo")
+    parser.add_argument("--env")
+    parser.add_argument("-conf", "--conf-file", dest="conf_file")
+    known, _ = parser.parse_known_args(args)
+    if known.algo not in ALGORITHMS:
+        return args  # rl-zoo's own algorithms keep rl-zoo's own configs
+    args = list(args)
+    if known.conf_file is None:
+        known.conf_file = str(default_config(known.algo))
+        args += ["--conf-file", known.conf_file]
+    if known.env is not None:
+        load_entry(known.conf_file, known.env)
+    return args
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run rl-zoo's script ``argv[0]`` with the remaining arguments, after :func:`register`."""
     argv = list(sys.argv[1:] if argv is None else argv)
@@ -173,6 +200,8 @@ def main(argv: list[str] | None = None) -> int:
     if script in ("train", "enjoy"):
         try:
             rest = _resolve_env_argument(rest)
+            if script == "train" and not wants_help:
+                rest = _with_config(rest)
         except ValueError as error:
             print(f"python -m sb3_adama.zoo {script}: error: {error}", file=sys.stderr)
             return 2

@@ -181,3 +181,19 @@ def test_launcher_help_and_unknown_script(capsys):
     assert main(["bogus"]) == 2
     assert "unknown script 'bogus'" in capsys.readouterr().err
     assert "sb3_adama/GoingTogether-v0" in gym.registry and sb3_adama.MADDPG is MADDPG
+
+
+def test_train_defaults_to_the_packages_config_and_checks_it_before_rl_zoo_runs(tmp_path, capsys):
+    from sb3_adama.experiments.config import default_config
+    from sb3_adama.zoo import _with_config
+
+    args = _with_config(["--algo", "maddpg", "--env", "sb3_adama/GoingTogether-v0"])
+    assert args[-2:] == ["--conf-file", str(default_config("maddpg"))]
+    assert _with_config(["--algo", "td3", "--env", "Pendulum-v1"]) == ["--algo", "td3", "--env", "Pendulum-v1"]
+    # A config without the env's entry (dop.yml holds the paper's MuJoCo tasks) and a missing file: one line, rc 2.
+    assert main(["train", "--algo", "dop", "--env", "sb3_adama/GoingTogether-v0", "-f", str(tmp_path)]) == 2
+    assert "has no entry for 'sb3_adama/GoingTogether-v0'" in capsys.readouterr().err
+    missing = ["--conf-file", str(tmp_path / "missing.yml")]
+    assert main(["train", "--algo", "maddpg", "--env", "gt", "-f", str(tmp_path), *missing]) == 2
+    assert "not found" in capsys.readouterr().err
+    assert os.listdir(tmp_path) == []
