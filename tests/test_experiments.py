@@ -270,3 +270,11 @@ def test_a_setting_the_algorithm_refuses_is_reported_before_any_run_starts(optio
     with pytest.raises(SystemExit):
         main([*argv, "--output", str(out), "--workers", "1", "--no-progress-bar", option, value])
     assert message in capsys.readouterr().err
+
+
+def test_a_budget_that_ends_before_learning_starts_is_warned_about(tmp_path, capsys):
+    specs = plan(tmp_path, timesteps=100, hyperparams=dict(FAST, learning_starts=200))
+    run_experiments(specs, tmp_path, workers=1, progress_bar=False)
+    assert "will take no gradient step" in capsys.readouterr().err
+    run_experiments(plan(tmp_path / "other"), tmp_path / "other", workers=1, progress_bar=False)
+    assert "no gradient step" not in capsys.readouterr().err

@@ -95,7 +95,8 @@ def check_constructible(specs: Sequence[RunSpec]) -> None:
     """
     Build the model of every distinct setting of ``specs`` once (seeds aside), before any run starts or any folder
     is compared or written: a typo in a hyperparameter or a controller argument is then one ``ValueError`` naming
-    the run, not a traceback from a worker after the runs' folders were made.
+    the run, not a traceback from a worker after the runs' folders were made. A budget that ends before learning
+    starts is warned about on stderr.
     """
     checked = set()
     for spec in specs:
@@ -108,7 +109,7 @@ def check_constructible(specs: Sequence[RunSpec]) -> None:
         env = _make_env(spec, 1, spec.seed)
         try:
             n_actions = int(np.prod(env.action_space.shape))
-            algorithm_class(spec.algo)(
+            model = algorithm_class(spec.algo)(
                 env=env, seed=spec.seed, device="cpu", verbose=0,
                 **with_action_noise(spec.constructor_kwargs(), n_actions),
             )  # fmt: skip
@@ -116,6 +117,13 @@ def check_constructible(specs: Sequence[RunSpec]) -> None:
             raise ValueError(f"{spec.name}: {spec.algo.upper()} refuses these settings: {error}") from error
         finally:
             env.close()
+        if spec.timesteps <= model.learning_starts:
+            print(
+                f"warning: {spec.name}: its budget of {spec.timesteps:,} env steps ends before learning starts "
+                f"(learning_starts={model.learning_starts:,}): it will take no gradient step, and its results are "
+                "an untrained policy's. Give more --timesteps, or a smaller learning_starts (--hyperparams).",
+                file=sys.stderr,
+            )
 
 
 class RunBusyError(RuntimeError):
