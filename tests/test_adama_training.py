@@ -58,9 +58,8 @@ def test_short_runs_stay_finite(name, optimizer):
 
 
 def test_adama_keeps_lc_plus_norm_la_at_l():
-    model = MADDPG(
-        "MlpPolicy", make_toy_env(), lr_controller="adama", lr_controller_kwargs=dict(l=0.03, m=1.0), seed=0, **FAST
-    )
+    model = MADDPG("MlpPolicy", make_toy_env(), lr_controller="adama", lr_controller_kwargs=dict(l=0.03, m=1.0),
+                   seed=0, **FAST)
     model.learn(300)
     controller = model.lr_controller
     assert controller.critic_lr + np.linalg.norm(controller.actor_lrs) == pytest.approx(0.03)
@@ -75,15 +74,8 @@ def read_scalars(log_dir):
 
 
 def test_learning_rate_logger_writes_the_papers_figures_to_tensorboard(tmp_path):
-    model = MADDPG(
-        "MlpPolicy",
-        make_toy_env(n_agents=2),
-        lr_controller="adama",
-        lr_controller_kwargs=dict(auto_m_updates=5),
-        tensorboard_log=str(tmp_path),
-        seed=0,
-        **FAST,
-    )
+    model = MADDPG("MlpPolicy", make_toy_env(n_agents=2), lr_controller="adama",
+                   lr_controller_kwargs=dict(auto_m_updates=5), tensorboard_log=str(tmp_path), seed=0, **FAST)
     model.learn(400, callback=LearningRateLogger(log_freq=1))
     scalars = read_scalars(tmp_path)
     for key in ["lr/critic", "lr/actor_norm", "adama/critic_contribution", "adama/m"]:

@@ -186,10 +186,9 @@ def test_a_checkpoint_of_other_settings_is_not_used_and_finished_runs_are_untouc
     assert "starting again from scratch" in err
     assert json.loads((other.path / "config.json").read_text())["settings"] == other.settings()
     assert (finished.path / "done.json").stat().st_mtime_ns == done_before
-    assert (
-        run_one(finished)["final_mean_return"]
-        == json.loads((finished.path / "done.json").read_text())["final_mean_return"]
-    )
+    assert run_one(finished)["final_mean_return"] == json.loads((finished.path / "done.json").read_text())[
+        "final_mean_return"
+    ]
 
 
 def test_checkpoints_keep_at_most_two_and_only_the_filled_buffer(tmp_path):

@@ -342,16 +342,8 @@ def test_vec_env_seeding_append_state_and_monitor():
 def test_vec_env_logs_episodes_for_sb3_algorithms():
     from stable_baselines3 import TD3
 
-    model = TD3(
-        "MlpPolicy",
-        make_vec_env("going_together", 4, seed=0),
-        learning_starts=40,
-        train_freq=1,
-        gradient_steps=1,
-        batch_size=16,
-        policy_kwargs={"net_arch": [8]},
-        seed=0,
-    )
+    model = TD3("MlpPolicy", make_vec_env("going_together", 4, seed=0), learning_starts=40, train_freq=1,
+                gradient_steps=1, batch_size=16, policy_kwargs={"net_arch": [8]}, seed=0)
     model.learn(120)
     assert len(model.ep_info_buffer) >= 8 and model.ep_info_buffer[0]["l"] == 10
     with warnings.catch_warnings():

@@ -102,14 +102,8 @@ def test_an_installed_package_holds_the_zoo_configs(tmp_path):
 
     # Built from a copy, so that the build leaves nothing in the checkout.
     source = tmp_path / "source"
-    shutil.copytree(
-        ROOT,
-        source,
-        symlinks=True,
-        ignore=shutil.ignore_patterns(
-            ".git", ".venv*", "runs", "build", "*.egg-info", "__pycache__", "docs", "benchmarks", "notebooks"
-        ),
-    )
+    shutil.copytree(ROOT, source, symlinks=True, ignore=shutil.ignore_patterns(
+        ".git", ".venv*", "runs", "build", "*.egg-info", "__pycache__", "docs", "benchmarks", "notebooks"))
     build = subprocess.run(
         [sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q", "-w", str(tmp_path),
          str(source)], capture_output=True, text=True, timeout=300,

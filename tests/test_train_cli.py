@@ -15,24 +15,11 @@ from sb3_adama.train import main, parse_key_values
 
 def test_train_writes_model_config_and_tensorboard_logs(tmp_path):
     out = tmp_path / "run"
-    code = main(
-        [
-            "--env",
-            "sb3_adama/GoingTogether-v0",
-            "--timesteps",
-            "600",
-            "--n-envs",
-            "2",
-            "--output",
-            str(out),
-            "--hyperparams",
-            "learning_starts=100",
-            "batch_size=32",
-            "--lr-controller-kwargs",
-            "auto_m_updates=5",
-            "--no-progress-bar",
-        ]
-    )
+    code = main([
+        "--env", "sb3_adama/GoingTogether-v0", "--timesteps", "600", "--n-envs", "2", "--output", str(out),
+        "--hyperparams", "learning_starts=100", "batch_size=32", "--lr-controller-kwargs", "auto_m_updates=5",
+        "--no-progress-bar",
+    ])
     assert code == 0
     model = MADDPG.load(out / "model.zip")
     assert model.num_timesteps >= 600 and model._n_updates > 0
@@ -50,28 +37,11 @@ def test_train_on_a_pettingzoo_module_or_registry_id(name, tmp_path):
         # the module mpe2.simple_spread_v<N>.
         env = "mpe/simple_spread-v" + env.rsplit("_v", 1)[1]
         assert hasattr(pettingzoo, "parallel_registry") or resolve_env_id(env) == env
-    code = main(
-        [
-            "--env",
-            env,
-            "--eval-episodes",
-            "2",
-            "--env-kwargs",
-            "N=2",
-            "continuous_actions=True",
-            "max_cycles=10",
-            "--timesteps",
-            "200",
-            "--output",
-            str(tmp_path),
-            "--hyperparams",
-            "learning_starts=50",
-            "batch_size=16",
-            "--lr-controller",
-            "fixed",
-            "--no-progress-bar",
-        ]
-    )
+    code = main([
+        "--env", env, "--eval-episodes", "2", "--env-kwargs", "N=2", "continuous_actions=True", "max_cycles=10",
+        "--timesteps", "200", "--output", str(tmp_path), "--hyperparams", "learning_starts=50", "batch_size=16",
+        "--lr-controller", "fixed", "--no-progress-bar",
+    ])
     assert code == 0
     assert MADDPG.load(tmp_path / "model.zip").policy.n_agents == 2
 

@@ -195,6 +195,8 @@ def _merged_state(states: list[dict[str, Any]], params: Tensors) -> dict[str, An
     return merged
 
 
+
+
 def _flat_directions(direction_function, optimizer, group, params: Tensors, grads: Tensors, states) -> Tensors:
     """
     Run ``direction_function`` on all tensors concatenated into one: a few large operations instead of a few

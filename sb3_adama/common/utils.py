@@ -45,7 +45,9 @@ def is_plain_sgd(optimizer: th.optim.Optimizer, group: dict[str, Any] | None = N
     if type(optimizer) is not th.optim.SGD:
         return False
     groups = optimizer.param_groups if group is None else [group]
-    return all(_scalar(g["momentum"]) == 0 and _scalar(g["weight_decay"]) == 0 and not g["maximize"] for g in groups)
+    return all(
+        _scalar(g["momentum"]) == 0 and _scalar(g["weight_decay"]) == 0 and not g["maximize"] for g in groups
+    )
 
 
 def parse_key_values(pairs: list[str] | None) -> dict[str, Any]:

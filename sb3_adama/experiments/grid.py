@@ -173,6 +173,7 @@ def make_storage(
         kwargs.update({"heartbeat_interval": heartbeat_interval, "grace_period": grace_period, callback_name: callback})
     from sqlalchemy.exc import SQLAlchemyError
 
+
     def connect() -> Any:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)

@@ -212,10 +212,8 @@ class BatchedActors:
             self._obs_index, self._obs_mask = index, mask
         if not self._equal_actions:
             self._action_index = th.cat(
-                [
-                    th.arange(i * self._out_size, i * self._out_size + size, device=reference.device)
-                    for i, size in enumerate(action_sizes)
-                ]  # fmt: skip
+                [th.arange(i * self._out_size, i * self._out_size + size, device=reference.device)
+                 for i, size in enumerate(action_sizes)]  # fmt: skip
             )
         self._key = self._version()
 
@@ -283,7 +281,9 @@ class JointCritic(nn.Module):
     ) -> None:
         super().__init__()
         self.obs_start, self.obs_stop = (int(i) for i in critic_obs_slice)
-        self.q_net = nn.Sequential(*create_mlp(self.obs_stop - self.obs_start + action_dim, 1, net_arch, activation_fn))
+        self.q_net = nn.Sequential(
+            *create_mlp(self.obs_stop - self.obs_start + action_dim, 1, net_arch, activation_fn)
+        )
 
     def forward(self, obs: th.Tensor, actions: th.Tensor) -> th.Tensor:
         return self.q_net(th.cat([obs[:, self.obs_start : self.obs_stop], actions], dim=1))

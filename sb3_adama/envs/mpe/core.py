@@ -362,7 +362,9 @@ class BatchedWorld:
     def _render_items(self, index: int) -> list[tuple[np.ndarray, float, np.ndarray]]:
         """What to draw for copy ``index``, back to front: ``(xy, radius, rgb)`` triples."""
         items = [(xy, self.landmark_size, LANDMARK_COLOR) for xy in self._landmark_pos[index]]
-        items += [(xy, self.agent_size, PALETTE[i % len(PALETTE)]) for i, xy in enumerate(self._agent_pos[index])]
+        items += [
+            (xy, self.agent_size, PALETTE[i % len(PALETTE)]) for i, xy in enumerate(self._agent_pos[index])
+        ]
         return items
 
     @property

@@ -59,7 +59,9 @@ class GoingTogetherWorld(BatchedWorld):
         # is a difference of two state entries, so one product with this 0/+-1 matrix gives them all exactly.
         pairs = [(self.pos_index(i), self._landmark_offset) for i in range(self.n_agents)]
         pairs += [
-            (self.pos_index(i), self.pos_index(j)) for i in range(self.n_agents) for j in range(i + 1, self.n_agents)
+            (self.pos_index(i), self.pos_index(j))
+            for i in range(self.n_agents)
+            for j in range(i + 1, self.n_agents)
         ]
         self._difference_matrix = np.zeros((self.state_dim, 2 * len(pairs)))
         for k, (a, b) in enumerate(pairs):

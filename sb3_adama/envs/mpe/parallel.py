@@ -71,7 +71,9 @@ class MPEParallelEnv(ParallelEnv):
 
     def step(
         self, actions: dict[str, np.ndarray]
-    ) -> tuple[dict[str, np.ndarray], dict[str, float], dict[str, bool], dict[str, bool], dict[str, dict[str, Any]]]:
+    ) -> tuple[
+        dict[str, np.ndarray], dict[str, float], dict[str, bool], dict[str, bool], dict[str, dict[str, Any]]
+    ]:
         """
         :param actions: one ``Box(-1, 1, (2,))`` action per agent (clipped if outside)
         :return: observations, rewards, terminations, truncations and infos, keyed by agent
@@ -133,7 +135,7 @@ def scenario_faces(world_class: type[BatchedWorld], name: str, label: str) -> tu
 
     doc = (
         f"PettingZoo ``ParallelEnv`` of AdaMa's {label} (Jiang & Lu, AAMAS 2023): :class:`{world_class.__name__}` at "
-        f'batch 1.\n\n:param render_mode: ``"rgb_array"`` or ``None``\n:param kwargs: the scenario\'s arguments, see '
+        f"batch 1.\n\n:param render_mode: ``\"rgb_array\"`` or ``None``\n:param kwargs: the scenario's arguments, see "
         f":class:`{world_class.__name__}` (all but ``n_envs``)"
     )
     metadata = {**MPEParallelEnv.metadata, "name": name}
