@@ -16,7 +16,7 @@ import yaml
 from sb3_adama.common.lr_controllers import make_lr_controller
 from sb3_adama.experiments.__main__ import main
 from sb3_adama.experiments.config import write_fixed_rates
-from sb3_adama.experiments.grid import PAPER_GRID, make_storage, parse_grid
+from sb3_adama.experiments.grid import PAPER_GRID, make_storage, parse_grid, record_first_heartbeat
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 GT = "sb3_adama/GoingTogether-v0"
@@ -86,6 +86,21 @@ def two_workers_survive_killing_one(tmp_path: pathlib.Path, storage: str) -> opt
     assert len(retried) == 1 and retried[0].params == failed[0].params
     assert (tmp_path / STUDY / "trials.csv").is_file()
     return study
+
+
+def test_a_trial_has_a_heartbeat_before_any_work_so_that_a_worker_killed_at_once_leaves_it_stale(tmp_path):
+    # The storage a study hands its trials is Optuna's cache around the RDB storage (no heartbeat_interval
+    # attribute there): the first heartbeat must reach the database through it all the same.
+    storage = make_storage(f"sqlite:///{tmp_path / 'optuna.db'}", heartbeat_interval=1, grace_period=1)
+    study = optuna.create_study(study_name="s", storage=storage)
+    trial = study.ask()
+    assert record_first_heartbeat(trial)
+    time.sleep(2.5)
+    stale = study._storage._backend._get_stale_trial_ids(study._study_id)
+    assert stale == [trial._trial_id]  # without a heartbeat, Optuna would never find it stale
+    # A storage without heartbeats (a journal file) records none, and says so.
+    journal = optuna.create_study(storage=make_storage(str(tmp_path / "study.log")))
+    assert not record_first_heartbeat(journal.ask())
 
 
 def test_two_workers_on_one_sqlite_storage_survive_killing_one(tmp_path):

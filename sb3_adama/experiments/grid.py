@@ -257,15 +257,26 @@ def open_study(search: GridSearch, heartbeat: bool = True) -> Any:
     return study
 
 
+def record_first_heartbeat(trial: Any) -> bool:
+    """
+    Record the trial's heartbeat now, when its storage keeps heartbeats, and say whether it did. A trial without any
+    heartbeat is never stale: a worker killed before Optuna's heartbeat thread first wrote would leave its trial
+    running forever, never re-queued, and the other workers waiting for it. (A study's storage is Optuna's cache
+    around the RDB storage, which has ``get_heartbeat_interval()`` but no ``heartbeat_interval`` attribute.)
+    """
+    storage = trial.study._storage
+    get_interval = getattr(storage, "get_heartbeat_interval", None)
+    if get_interval is None or not get_interval() or not hasattr(storage, "record_heartbeat"):
+        return False
+    storage.record_heartbeat(trial._trial_id)
+    return True
+
+
 def _objective(search: GridSearch) -> Any:
     def objective(trial: Any) -> float:
         critic_lr = trial.suggest_float("critic_lr", min(search.critic_lrs), max(search.critic_lrs))
         actor_lr_norm = trial.suggest_float("actor_lr_norm", min(search.actor_lr_norms), max(search.actor_lr_norms))
-        storage = trial.study._storage
-        if getattr(storage, "heartbeat_interval", None) and hasattr(storage, "record_heartbeat"):
-            # A trial without any heartbeat is never stale: a worker killed before Optuna's heartbeat thread first
-            # wrote would leave its trial running forever, never re-queued. Record one before any work.
-            storage.record_heartbeat(trial._trial_id)
+        record_first_heartbeat(trial)
         print(f"trial {trial.number} started: critic_lr={critic_lr:g} actor_lr_norm={actor_lr_norm:g}", flush=True)
         # A trial re-queued while its first worker still trains it waits for that worker's run (it may only have
         # missed heartbeats) instead of training the same run twice.
