@@ -183,3 +183,13 @@ def test_an_aec_env_is_refused_with_what_to_do():
 
     with pytest.raises(ValueError, match=r"AEC env.*parallel_env\(\.\.\.\).*aec_to_parallel"):
         MADDPG("MlpPolicy", parallel_to_aec(ToyTeamEnv()))
+
+
+def test_an_env_argument_the_env_refuses_is_named_with_the_env():
+    from sb3_adama.envs.registry import make_env
+
+    spread = installed_simple_spread()
+    with pytest.raises(ValueError, match=r"could not be made with the env arguments \{'N': 'abc'"):
+        make_env(spread, 1, 0, {"N": "abc", "continuous_actions": True})
+    with pytest.raises(ValueError, match="could not be made with the env arguments"):
+        make_env("gt", 1, 0, {"no_such_argument": 1})

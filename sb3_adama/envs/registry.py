@@ -284,14 +284,20 @@ def make_env(
     from sb3_adama.envs.mpe import make_vec_env, scenario_name
 
     env_id = resolve_env_id(env_id)
-    if is_mpe(env_id):
-        return make_vec_env(scenario_name(env_id), n_envs, seed=seed, **env_kwargs)
 
     def factory() -> gym.Env:
         env = make_joint_env(env_id, **dict(env_kwargs))
         return env if wrapper is None else wrapper(env)
 
-    vec_env = DummyVecEnv([factory] * n_envs)
+    try:
+        if is_mpe(env_id):
+            return make_vec_env(scenario_name(env_id), n_envs, seed=seed, **env_kwargs)
+        vec_env = DummyVecEnv([factory] * n_envs)
+    except (TypeError, ValueError) as error:
+        if not env_kwargs:
+            raise
+        # The env's own message ("'str' object cannot be interpreted as an integer") does not say which argument.
+        raise ValueError(f"{env_id} could not be made with the env arguments {env_kwargs}: {error}") from error
     if seed is not None:
         vec_env.seed(seed)
     return vec_env
