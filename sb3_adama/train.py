@@ -92,7 +92,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--lr-controller", default="adama", help="adama, fixed, adaptive_direction, adaptive_magnitude")
     parser.add_argument("--lr-controller-kwargs", nargs="*", metavar="KEY=VALUE", help="e.g. m=50 order=2")
     parser.add_argument("--learning-rate", type=float, default=2e-2, help="the rate budget l = l_c + ||l_a||")
-    parser.add_argument("--optimizer", choices=sorted(OPTIMIZERS), default="adam")
+    parser.add_argument(
+        "--optimizer",
+        choices=sorted(OPTIMIZERS),
+        help="the networks' optimizer (default: adam, or the optimizer_class of --hyperparams policy_kwargs)",
+    )
     parser.add_argument("--hyperparams", nargs="*", metavar="KEY=VALUE", help="other MADDPG arguments, e.g. gamma=0.96")
     parser.add_argument("--output", default="runs/train", help="directory for the model, its config and logs")
     parser.add_argument(
@@ -102,7 +106,9 @@ def build_parser() -> argparse.ArgumentParser:
         help="after training, print the policy's mean return over this many episodes next to random actions' on "
         "the same episodes (0: skip; default: %(default)s)",
     )
-    parser.add_argument("--overwrite", action="store_true", help="replace a model already in OUTPUT")
+    parser.add_argument(
+        "--overwrite", action="store_true", help="replace a model already in OUTPUT (without it, such a run is refused)"
+    )
     parser.add_argument("--device", default="auto")
     parser.add_argument("--no-progress-bar", action="store_true", help="hide the progress bar")
     return parser
@@ -119,7 +125,14 @@ def main(argv: list[str] | None = None) -> int:
         for key in ("policy_kwargs", "replay_buffer_kwargs"):  # "dict(net_arch=[64], activation_fn=nn.Tanh)"
             if isinstance(hyperparams.get(key), str):
                 hyperparams[key] = evaluate_kwargs_string(hyperparams[key], key)
-        policy_kwargs = dict(hyperparams.pop("policy_kwargs", {}), optimizer_class=OPTIMIZERS[args.optimizer])
+        policy_kwargs = dict(hyperparams.pop("policy_kwargs", {}))
+        given = policy_kwargs.get("optimizer_class")
+        if args.optimizer is not None and given is not None and given is not OPTIMIZERS[args.optimizer]:
+            raise ValueError(
+                f"--optimizer {args.optimizer} and policy_kwargs' optimizer_class={given.__name__} disagree: give one."
+            )
+        if given is None:
+            policy_kwargs["optimizer_class"] = OPTIMIZERS[args.optimizer or "adam"]
         if args.eval_episodes < 0:
             raise ValueError(f"--eval-episodes must be >= 0, got {args.eval_episodes}.")
         if args.timesteps < 1:
@@ -147,13 +160,15 @@ def main(argv: list[str] | None = None) -> int:
     except (ValueError, TypeError, AssertionError) as error:  # SB3 asserts the action space's type
         parser.exit(2, f"{parser.prog}: error: {error}\n")
     output.mkdir(parents=True, exist_ok=True)
+    # config.json always describes the run in OUTPUT: an old model replaced (--overwrite) goes before training starts.
+    (output / "model.zip").unlink(missing_ok=True)
+    optimizer = policy_kwargs["optimizer_class"]
+    config = dict(vars(args), device=str(model.device), optimizer=f"{optimizer.__module__}.{optimizer.__qualname__}")
+    (output / "config.json").write_text(json.dumps(config, indent=2))
     from sb3_adama.common.callbacks import LearningRateLogger
 
     model.learn(args.timesteps, callback=LearningRateLogger(), progress_bar=not args.no_progress_bar)
-    # The model and the settings it was trained with are written together, once it is trained.
     model.save(output / "model.zip")
-    config = dict(vars(args), device=str(model.device))
-    (output / "config.json").write_text(json.dumps(config, indent=2))
     print(f"Saved the model to {output / 'model.zip'}; tensorboard logs in {output / 'tb'}", file=sys.stderr)
     if args.eval_episodes > 0:
         print(report_against_random(model, args, env_kwargs))

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import ast
 import importlib
+import pathlib
 import sys
 from typing import Any
 
@@ -154,8 +155,9 @@ def _resolve_env_argument(args: list[str]) -> list[str]:
 def _with_config(args: list[str]) -> list[str]:
     """
     ``train``'s config, checked before rl-zoo runs: without ``--conf-file``, the package's own
-    ``zoo_configs/<algo>.yml`` for its algorithms (rl-zoo would look for one of its own and fail); a file that is
-    missing, or has no entry for ``--env``, is a ``ValueError`` here, not a traceback from rl-zoo.
+    ``zoo_configs/<algo>.yml`` for its algorithms (rl-zoo would look for one of its own and fail); a YAML file that
+    is missing, is not YAML, or has neither an entry for ``--env`` nor a ``default`` one, is a ``ValueError`` here,
+    not a traceback from rl-zoo. Python configs (a ``.py`` file or a module) are left to rl-zoo.
     """
     import argparse
 
@@ -172,8 +174,19 @@ def _with_config(args: list[str]) -> list[str]:
     if known.conf_file is None:
         known.conf_file = str(default_config(known.algo))
         args += ["--conf-file", known.conf_file]
-    if known.env is not None:
-        load_entry(known.conf_file, known.env)
+    # rl-zoo also takes Python configs (a .py file, a module) and falls back to a YAML file's "default" entry.
+    if known.env is not None and known.conf_file.endswith((".yml", ".yaml")):
+        import yaml
+
+        try:
+            load_entry(known.conf_file, known.env)
+        except yaml.YAMLError as error:
+            raise ValueError(f"{known.conf_file} is not valid YAML: {error}") from None
+        except ValueError:
+            path = pathlib.Path(known.conf_file)
+            entries = yaml.safe_load(path.read_text()) if path.is_file() else None
+            if not (isinstance(entries, dict) and "default" in entries):
+                raise
     return args
 
 

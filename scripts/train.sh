@@ -5,8 +5,9 @@
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 bash scripts/setup_env.sh tests
-if [ "$#" -eq 0 ]; then
+# The quick start again, over its first model: `bash scripts/train.sh --overwrite`.
+if [ "$#" -eq 0 ] || { [ "$#" -eq 1 ] && [ "$1" = "--overwrite" ]; }; then
     set -- --env sb3_adama/GoingTogether-v0 --timesteps 30000 --output runs/quickstart \
-        --hyperparams exploration_episodes=1000
+        --hyperparams exploration_episodes=1000 "$@"
 fi
 exec .venv/bin/python -m sb3_adama.train "$@"

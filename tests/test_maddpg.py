@@ -233,8 +233,8 @@ def test_callbacks_and_tensorboard_keys(tmp_path):
     "name, value",
     [
         ("batch_size", 0), ("batch_size", -5), ("batch_size", 8.5), ("buffer_size", 0), ("learning_starts", -1),
-        ("gradient_steps", 0), ("gamma", "abc"), ("gamma", 1.5), ("tau", 0.0), ("tau", 2.0),
-        ("learning_rate", "0.01"),
+        ("learning_starts", "100"), ("gradient_steps", 1.5), ("gamma", "abc"), ("gamma", 1.5), ("tau", -0.1),
+        ("tau", 2.0), ("learning_rate", "0.01"),
     ],
 )  # fmt: skip
 def test_sizes_and_rates_sb3_leaves_unchecked_are_refused_at_construction(name, value):
@@ -243,6 +243,15 @@ def test_sizes_and_rates_sb3_leaves_unchecked_are_refused_at_construction(name, 
         MADDPG("MlpPolicy", make_toy_env(), **{name: value})
     with pytest.raises(ValueError, match=name):
         DOP("MlpPolicy", make_toy_env(append_state=True), **{name: value})
+
+
+def test_whole_numbers_written_as_floats_are_counts_and_the_edges_sb3_accepts_still_are():
+    # YAML's 1e4 and --hyperparams learning_starts=1e4 (literal_eval) are floats.
+    model = MADDPG("MlpPolicy", make_toy_env(), learning_starts=1e4, buffer_size=np.float64(5e3), batch_size=32.0)
+    assert (model.learning_starts, model.buffer_size, model.batch_size) == (10_000, 5_000, 32)
+    assert all(type(value) is int for value in (model.learning_starts, model.buffer_size, model.batch_size))
+    for kwargs in (dict(gradient_steps=0), dict(gradient_steps=-1), dict(tau=0.0), dict(tau=1.0), dict(gamma=1.0)):
+        MADDPG("MlpPolicy", make_toy_env(), **kwargs)
 
 
 def test_an_observation_wrapper_outside_the_joint_wrapper_is_refused_not_half_read():
@@ -264,5 +273,15 @@ def test_bad_arguments_raise_clear_errors():
         MADDPG("MlpPolicy", env, target_update_interval=0)
     with pytest.raises(ValueError, match="lr"):
         MADDPG("MlpPolicy", env, policy_kwargs=dict(optimizer_kwargs=dict(lr=0.1)))
-    with pytest.raises(ValueError, match="layout"):
+    with pytest.raises(ValueError, match="reads beyond the observation"):
         MADDPG("MlpPolicy", env, policy_kwargs=dict(agent_layout=make_toy_env(n_agents=3).agent_layout))
+    layout = env.agent_layout
+    unread = dict(layout, obs_slices=[[0, 4], [0, 4]], critic_obs_slice=[0, 4])  # entries 4 to 8 reach no network
+    with pytest.raises(ValueError, match=r"leaves observation entries \[\[4, 8\]\]"):
+        MADDPG("MlpPolicy", env, policy_kwargs=dict(agent_layout=unread))
+    with pytest.raises(ValueError, match="action slices"):
+        MADDPG("MlpPolicy", env, policy_kwargs=dict(agent_layout=dict(layout, action_slices=[[0, 1], [1, 2]])))
+    with pytest.raises(ValueError, match="action_shapes"):
+        MADDPG("MlpPolicy", env, policy_kwargs=dict(agent_layout=dict(layout, action_shapes=[[2, 2], [2]])))
+    # Agents may share observation entries (overlapping slices), as long as every entry is read.
+    MADDPG("MlpPolicy", env, policy_kwargs=dict(agent_layout=dict(layout, obs_slices=[[0, 6], [2, 8]])))

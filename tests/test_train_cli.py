@@ -6,6 +6,7 @@ import subprocess
 import sys
 
 import pytest
+import torch as th
 from toy_envs import installed_simple_spread
 
 from sb3_adama import MADDPG
@@ -91,11 +92,14 @@ def _train(out, *extra):
     return main([*argv, "--hyperparams", "learning_starts=50", "batch_size=16", *extra])
 
 
-def test_a_second_run_into_the_same_output_keeps_the_first_model_unless_told_to_overwrite(tmp_path, capsys):
+def test_a_second_run_into_the_same_output_keeps_the_first_model_unless_told_to_overwrite(
+    tmp_path, capsys, monkeypatch
+):
     out = tmp_path / "run"
     assert _train(out) == 0
     model_bytes, config = (out / "model.zip").read_bytes(), json.loads((out / "config.json").read_text())
-    assert config["device"] == "cpu"  # the device it ran on, not the "auto" it was given
+    assert config["device"] == str(MADDPG.load(out / "model.zip", device="auto").device)  # not "auto"
+    assert config["optimizer"] == "torch.optim.adam.Adam"
     # Refused before anything is touched, also when the second run would have failed later (gamma="abc").
     for extra in ([], ["gamma=abc"], ["--env", "Pendulum-v1"]):
         with pytest.raises(SystemExit) as refused:
@@ -107,6 +111,15 @@ def test_a_second_run_into_the_same_output_keeps_the_first_model_unless_told_to_
     assert _train(out, "--env", "Pendulum-v1", "--overwrite") == 0
     assert json.loads((out / "config.json").read_text())["env"] == "Pendulum-v1"
     assert MADDPG.load(out / "model.zip").observation_space.shape == (3,)
+
+    # A replacing run that fails while training leaves no model that its config.json does not describe.
+    def fail(*args, **kwargs):
+        raise RuntimeError("interrupted")
+
+    monkeypatch.setattr(MADDPG, "learn", fail)
+    with pytest.raises(RuntimeError, match="interrupted"):
+        _train(out, "--overwrite")
+    assert not (out / "model.zip").exists() and json.loads((out / "config.json").read_text())["env"] != "Pendulum-v1"
 
 
 @pytest.mark.parametrize(
@@ -126,8 +139,14 @@ def test_bad_input_is_one_line_and_writes_nothing(argv, message, tmp_path):
     assert not (tmp_path / "out").exists()
 
 
-def test_policy_kwargs_as_the_experiment_runner_and_rl_zoo_write_them(tmp_path):
-    assert _train(tmp_path, "policy_kwargs=dict(net_arch=[16], activation_fn=nn.Tanh)") == 0
-    actor = MADDPG.load(tmp_path / "model.zip").actors[0]
+def test_policy_kwargs_as_the_experiment_runner_and_rl_zoo_write_them(tmp_path, capsys):
+    kwargs = "policy_kwargs=dict(net_arch=[16], activation_fn=nn.Tanh, optimizer_class=th.optim.SGD)"
+    assert _train(tmp_path, kwargs) == 0
+    model = MADDPG.load(tmp_path / "model.zip")
+    actor = model.actors[0]
     assert [m.out_features for m in actor.modules() if hasattr(m, "out_features")][0] == 16
     assert any(type(m).__name__ == "Tanh" for m in actor.modules())
+    assert type(model.policy.critic_optimizer) is th.optim.SGD  # the string's optimizer, not --optimizer's default
+    with pytest.raises(SystemExit):
+        _train(tmp_path / "other", kwargs, "--optimizer", "adam")
+    assert "disagree" in capsys.readouterr().err

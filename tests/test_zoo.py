@@ -197,3 +197,11 @@ def test_train_defaults_to_the_packages_config_and_checks_it_before_rl_zoo_runs(
     assert main(["train", "--algo", "maddpg", "--env", "gt", "-f", str(tmp_path), *missing]) == 2
     assert "not found" in capsys.readouterr().err
     assert os.listdir(tmp_path) == []
+    # What rl-zoo itself accepts stays accepted: a "default" entry, a Python config (rl-zoo reads those).
+    (tmp_path / "default.yml").write_text("default:\n  n_timesteps: 100\n")
+    assert _with_config(["--algo", "maddpg", "--env", "gt", "--conf-file", str(tmp_path / "default.yml")])
+    python_config = ["--algo", "maddpg", "--env", "gt", "--conf-file", "mypackage.hyperparams"]
+    assert _with_config(python_config) == python_config
+    (tmp_path / "broken.yml").write_text("a: [1\n")
+    with pytest.raises(ValueError, match="not valid YAML"):
+        _with_config(["--algo", "maddpg", "--env", "gt", "--conf-file", str(tmp_path / "broken.yml")])

@@ -63,26 +63,19 @@ def _is_number(value: Any) -> bool:
     return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
 
 
-def _check_sizes(
-    buffer_size: Any, learning_starts: Any, batch_size: Any, tau: Any, gamma: Any, gradient_steps: Any
-) -> None:
+def _count(value: Any, name: str, minimum: int, what: str) -> int:
+    """An int count (a whole float such as YAML's or ``literal_eval``'s ``1e4`` becomes one), at least ``minimum``."""
+    if _is_number(value) and np.isfinite(value) and float(value).is_integer() and value >= minimum:
+        return int(value)
+    raise ValueError(f"{name} must be a whole number >= {minimum} ({what}), got {value!r}.")
+
+
+def _check_rates(tau: Any, gamma: Any) -> None:
     """SB3 takes these unchecked and fails (or trains on NaN) much later; refuse them at construction instead."""
-    if not is_integer(batch_size) or batch_size < 1:
-        raise ValueError(f"batch_size must be an integer >= 1 (transitions per gradient step), got {batch_size!r}.")
-    if not is_integer(buffer_size) or buffer_size < 1:
-        raise ValueError(f"buffer_size must be an integer >= 1 (transitions kept), got {buffer_size!r}.")
-    if not is_integer(learning_starts) or learning_starts < 0:
-        raise ValueError(
-            f"learning_starts must be an integer >= 0 (env steps before learning), got {learning_starts!r}."
-        )
-    if not is_integer(gradient_steps) or (gradient_steps < 1 and gradient_steps != -1):
-        raise ValueError(
-            f"gradient_steps must be an integer >= 1, or -1 (as many as env steps collected), got {gradient_steps!r}."
-        )
     if not _is_number(gamma) or not 0.0 <= gamma <= 1.0:
         raise ValueError(f"gamma must be a number in [0, 1] (the discount), got {gamma!r}.")
-    if not _is_number(tau) or not 0.0 < tau <= 1.0:
-        raise ValueError(f"tau must be a number in (0, 1] (1: hard target updates), got {tau!r}.")
+    if not _is_number(tau) or not 0.0 <= tau <= 1.0:
+        raise ValueError(f"tau must be a number in [0, 1] (the Polyak step of the targets; 1: copies), got {tau!r}.")
 
 
 def _group_dots(xs: Sequence[Sequence[th.Tensor]], ys: Sequence[Sequence[th.Tensor]]) -> np.ndarray:
@@ -205,7 +198,13 @@ class MADDPG(OffPolicyAlgorithm):
                 f"learning_rate must be a positive float (the rate budget l handed to the lr_controller), got "
                 f"{learning_rate!r}. MADDPG's rates come from its lr_controller, not from a schedule."
             )
-        _check_sizes(buffer_size, learning_starts, batch_size, tau, gamma, gradient_steps)
+        # Unchecked, batch_size=0 trains on NaN losses and gamma="abc" fails only at the first gradient step.
+        batch_size = _count(batch_size, "batch_size", 1, "transitions per gradient step")
+        buffer_size = _count(buffer_size, "buffer_size", 1, "transitions kept")
+        learning_starts = _count(learning_starts, "learning_starts", 0, "env steps before learning")
+        # Any whole number: -1 (or below) as many gradient steps as env steps collected, 0 none.
+        gradient_steps = _count(gradient_steps, "gradient_steps", -(2**62), "per train_freq; -1: one per env step")
+        _check_rates(tau, gamma)
         if target_update_interval < 1:
             raise ValueError(f"target_update_interval must be >= 1, got {target_update_interval}.")
         if not 0.0 <= exploration_final_eps <= 1.0 or not 0.0 <= exploration_initial_eps <= 1.0:

@@ -1,6 +1,7 @@
 """Policies for MADDPG: one deterministic actor per agent and one joint critic."""
 
 import copy
+import math
 from typing import Any
 
 import torch as th
@@ -15,6 +16,18 @@ from sb3_adama.envs.layout import AgentLayout, single_agent_layout
 
 # Activations under which an MLP is piecewise linear in its input: its Hessian is zero almost everywhere.
 PIECEWISE_LINEAR_ACTIVATIONS = (nn.ReLU, nn.LeakyReLU, nn.PReLU, nn.ReLU6, nn.Hardtanh, nn.Identity)
+
+
+def _uncovered(slices: list[list[int]], size: int) -> list[list[int]]:
+    """The ``[start, stop)`` runs of ``range(size)`` that no slice covers (slices may overlap)."""
+    gaps, reached = [], 0
+    for start, stop in sorted(slices):
+        if start > reached:
+            gaps.append([reached, start])
+        reached = max(reached, stop)
+    if reached < size:
+        gaps.append([reached, size])
+    return gaps
 
 
 def _split_net_arch(net_arch: list[int] | dict[str, list[int]] | None) -> tuple[list[int], list[int]]:
@@ -393,18 +406,37 @@ class MADDPGPolicy(BasePolicy):
         self._build(lr_schedule)
 
     def _check_layout(self, layout: AgentLayout) -> None:
+        """The layout's slices must lie in the spaces, and read every observation entry and set every action entry."""
         n_obs, n_act = self.observation_space.shape[0], self.action_space.shape[0]
-        stops = [stop for _, stop in layout["obs_slices"]] + [layout["critic_obs_slice"][1]]
-        if max(stops) != n_obs or layout["action_slices"][-1][1] != n_act:
+        described = f"observation slices {layout['obs_slices']}, critic slice {layout['critic_obs_slice']}"
+        obs_read = [*layout["obs_slices"], layout["critic_obs_slice"]]
+        if max(stop for _, stop in obs_read) > n_obs:
             raise ValueError(
-                f"The agent layout (observation slices {layout['obs_slices']}, critic slice "
-                f"{layout['critic_obs_slice']}, action slices {layout['action_slices']}) does not fit the spaces "
-                f"(observation size {n_obs}, action size {n_act}): part of the observation would reach no network. "
-                "A wrapper outside JointActionWrapper that changes the observation (frame stacking, VecFrameStack, "
-                "a resizing observation wrapper) does this: wrap each agent's observation inside it (on the "
-                "PettingZoo env), or pass policy_kwargs=dict(agent_layout=make_agent_layout(...)) for the new "
-                "observation."
+                f"The agent layout ({described}) reads beyond the observation of {n_obs} entries: it belongs to "
+                "another env (another number of agents, or other observation sizes). Build the model on the env the "
+                "layout came from, or leave agent_layout out of policy_kwargs to take the env's own."
             )
+        unread = _uncovered(obs_read, n_obs)
+        if unread:
+            raise ValueError(
+                f"The agent layout ({described}) leaves observation entries {unread} of {n_obs} unread by every "
+                "network. A wrapper outside JointActionWrapper that changes the observation (frame stacking, "
+                "VecFrameStack, a resizing observation wrapper) does this, as the layout still describes the inner "
+                "env's observation: apply such a wrapper to each agent's observation on the PettingZoo env, inside "
+                "JointActionWrapper."
+            )
+        action_slices = layout["action_slices"]
+        if max(stop for _, stop in action_slices) != n_act or _uncovered(action_slices, n_act):
+            raise ValueError(
+                f"The agent layout's action slices {action_slices} do not make up the joint action of {n_act} "
+                "entries: the layout belongs to another env. Build the env with JointActionWrapper so that both agree."
+            )
+        shapes = layout.get("action_shapes")
+        if shapes is not None and (
+            len(shapes) != len(action_slices)
+            or any(math.prod(shape) != stop - start for shape, (start, stop) in zip(shapes, action_slices))
+        ):
+            raise ValueError(f"The agent layout's action_shapes {shapes} do not fit its action slices {action_slices}")
 
     @property
     def n_agents(self) -> int:
