@@ -166,8 +166,12 @@ def write_rows(path: pathlib.Path, rows: list) -> None:
     tmp.replace(path)
 
 
-def print_table(output: pathlib.Path, methods: list[str]) -> None:
-    """The evaluations by step, a method still training from its last checkpoint's ``<method>.partial.csv``."""
+def print_table(output: pathlib.Path, methods: list[str], every: int | None = None, last: int = 5) -> None:
+    """
+    The evaluations by step (with ``every``, only at its multiples), a method still training from its last
+    checkpoint's ``<method>.partial.csv``; then each method's mean over its ``last`` evaluations, a steadier number
+    than the final one when evaluations swing by hundreds from one to the next.
+    """
     tables = {}
     for method in methods:
         for name, label in ((f"{method}.csv", method), (f"{method}.partial.csv", f"{method} (training)")):
@@ -175,7 +179,7 @@ def print_table(output: pathlib.Path, methods: list[str]) -> None:
                 with open(output / name, newline="") as file:
                     tables[label] = {int(row["timesteps"]): row for row in csv.DictReader(file)}
                 break
-    steps = sorted({step for table in tables.values() for step in table})
+    steps = sorted({step for table in tables.values() for step in table if every is None or step % every == 0})
     print("| steps | " + " | ".join(tables) + " |")
     print("|---:|" + "---:|" * len(tables))
     for step in steps:
@@ -184,6 +188,12 @@ def print_table(output: pathlib.Path, methods: list[str]) -> None:
             for t in tables.values()
         ]
         print(f"| {step:,} | " + " | ".join(cells) + " |")
+    means = []
+    for table in tables.values():
+        ordered = [float(table[step]["mean_return"]) for step in sorted(table)][-last:]
+        first = sorted(table)[-len(ordered)]
+        means.append(f"{np.mean(ordered):,.1f} (from {first:,})" if len(ordered) == last else "")
+    print(f"| mean of the last {last} | " + " | ".join(means) + " |")
 
 
 def main() -> None:
@@ -198,6 +208,7 @@ def main() -> None:
     parser.add_argument("--methods", default=",".join(METHODS), help=f"a subset of {','.join(METHODS)}")
     parser.add_argument("--output", type=pathlib.Path, required=True)
     parser.add_argument("--table-only", action="store_true", help="print the table of what is there, train nothing")
+    parser.add_argument("--every", type=int, help="the table's rows only at multiples of this many steps")
     args = parser.parse_args()
     methods = args.methods.split(",")
     unknown = sorted(set(methods) - set(METHODS))
@@ -215,7 +226,9 @@ def main() -> None:
             check_settings(json.loads(sidecar.read_text()) if sidecar.is_file() else None, args, path)
         else:
             train(method, args, path)
-    print_table(args.output, methods)
+    if args.every is not None and args.every < 1:
+        parser.error("--every must be >= 1")
+    print_table(args.output, methods, args.every)
 
 
 if __name__ == "__main__":
