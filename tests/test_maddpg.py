@@ -258,7 +258,7 @@ def test_an_observation_wrapper_outside_the_joint_wrapper_is_refused_not_half_re
     # VecFrameStack doubles the observation while the agent layout (read from the inner wrapper) describes one
     # frame: the networks would read only the oldest frame.
     stacked = VecFrameStack(DummyVecEnv([make_toy_env]), n_stack=2)
-    with pytest.raises(ValueError, match="frame stacking"):
+    with pytest.raises(ValueError, match=r"leaves observation entries \[\[8, 16\]\] of 16 unread"):
         MADDPG("MlpPolicy", stacked)
     MADDPG("MlpPolicy", DummyVecEnv([make_toy_env]))  # the same env without the stacking is fine
 
@@ -276,9 +276,9 @@ def test_bad_arguments_raise_clear_errors():
     with pytest.raises(ValueError, match="reads beyond the observation"):
         MADDPG("MlpPolicy", env, policy_kwargs=dict(agent_layout=make_toy_env(n_agents=3).agent_layout))
     layout = env.agent_layout
-    unread = dict(layout, obs_slices=[[0, 4], [0, 4]], critic_obs_slice=[0, 4])  # entries 4 to 8 reach no network
-    with pytest.raises(ValueError, match=r"leaves observation entries \[\[4, 8\]\]"):
-        MADDPG("MlpPolicy", env, policy_kwargs=dict(agent_layout=unread))
+    # A layout given on purpose may leave entries unread (here: both actors and the critic read the first agent's).
+    unread = dict(layout, obs_slices=[[0, 4], [0, 4]], critic_obs_slice=[0, 4])
+    MADDPG("MlpPolicy", env, policy_kwargs=dict(agent_layout=unread))
     with pytest.raises(ValueError, match="action slices"):
         MADDPG("MlpPolicy", env, policy_kwargs=dict(agent_layout=dict(layout, action_slices=[[0, 1], [1, 2]])))
     with pytest.raises(ValueError, match="action_shapes"):

@@ -68,3 +68,20 @@ def make_agent_layout(
 def single_agent_layout(obs_dim: int, action_dim: int) -> AgentLayout:
     """The layout of a plain (single-agent) Gymnasium env: MADDPG then reduces to DDPG."""
     return make_agent_layout(["agent_0"], [obs_dim], [action_dim])
+
+
+def uncovered(slices: Sequence[Sequence[int]], size: int) -> list[list[int]]:
+    """The ``[start, stop)`` runs of ``range(size)`` that none of ``slices`` covers (slices may overlap)."""
+    gaps, reached = [], 0
+    for start, stop in sorted(slices):
+        if start > reached:
+            gaps.append([reached, start])
+        reached = max(reached, stop)
+    if reached < size:
+        gaps.append([reached, size])
+    return gaps
+
+
+def unread_entries(layout: AgentLayout, obs_size: int) -> list[list[int]]:
+    """The runs of a joint observation of ``obs_size`` entries that neither an actor nor the critic reads."""
+    return uncovered([*layout["obs_slices"], layout["critic_obs_slice"]], obs_size)

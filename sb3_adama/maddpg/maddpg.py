@@ -23,7 +23,7 @@ from torch.nn import functional as F
 from sb3_adama.common.lr_controllers import LRController, make_lr_controller
 from sb3_adama.common.optim_directions import update_direction, update_directions
 from sb3_adama.common.utils import is_integer, is_plain_sgd
-from sb3_adama.envs.layout import single_agent_layout
+from sb3_adama.envs.layout import single_agent_layout, unread_entries
 from sb3_adama.envs.registry import as_gymnasium_env
 from sb3_adama.maddpg.policies import MADDPGPolicy, MlpPolicy, q_values
 
@@ -271,7 +271,19 @@ class MADDPG(OffPolicyAlgorithm):
             # A load: SB3 would re-seed every generator (and the env) here; the saved states replace that.
             self.seed = None
         if "agent_layout" not in self.policy_kwargs:
-            self.policy_kwargs["agent_layout"] = self._agent_layout_from_env()
+            layout = self._agent_layout_from_env()
+            n_obs = self.observation_space.shape[0]
+            unread = unread_entries(layout, n_obs)
+            if unread:
+                raise ValueError(
+                    f"The env's agent layout (observation slices {layout['obs_slices']}, critic slice "
+                    f"{layout['critic_obs_slice']}) leaves observation entries {unread} of {n_obs} unread by every "
+                    "network. A wrapper outside JointActionWrapper that changes the observation (frame stacking, "
+                    "VecFrameStack, a resizing observation wrapper) does this, as the layout still describes the "
+                    "inner env's observation: apply such a wrapper to each agent's observation on the PettingZoo "
+                    "env, inside JointActionWrapper."
+                )
+            self.policy_kwargs["agent_layout"] = layout
         self._rng = np.random.default_rng(self.seed)
         super()._setup_model()
         self.seed = seed

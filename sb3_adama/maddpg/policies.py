@@ -12,22 +12,10 @@ from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from torch import nn
 
 from sb3_adama.common.utils import is_integer
-from sb3_adama.envs.layout import AgentLayout, single_agent_layout
+from sb3_adama.envs.layout import AgentLayout, single_agent_layout, uncovered
 
 # Activations under which an MLP is piecewise linear in its input: its Hessian is zero almost everywhere.
 PIECEWISE_LINEAR_ACTIVATIONS = (nn.ReLU, nn.LeakyReLU, nn.PReLU, nn.ReLU6, nn.Hardtanh, nn.Identity)
-
-
-def _uncovered(slices: list[list[int]], size: int) -> list[list[int]]:
-    """The ``[start, stop)`` runs of ``range(size)`` that no slice covers (slices may overlap)."""
-    gaps, reached = [], 0
-    for start, stop in sorted(slices):
-        if start > reached:
-            gaps.append([reached, start])
-        reached = max(reached, stop)
-    if reached < size:
-        gaps.append([reached, size])
-    return gaps
 
 
 def _split_net_arch(net_arch: list[int] | dict[str, list[int]] | None) -> tuple[list[int], list[int]]:
@@ -406,7 +394,8 @@ class MADDPGPolicy(BasePolicy):
         self._build(lr_schedule)
 
     def _check_layout(self, layout: AgentLayout) -> None:
-        """The layout's slices must lie in the spaces, and read every observation entry and set every action entry."""
+        """The layout's slices must lie in the spaces, and make up the joint action (a layout given in policy_kwargs
+        may leave observation entries unread; MADDPG refuses that of a layout it takes from the env)."""
         n_obs, n_act = self.observation_space.shape[0], self.action_space.shape[0]
         described = f"observation slices {layout['obs_slices']}, critic slice {layout['critic_obs_slice']}"
         obs_read = [*layout["obs_slices"], layout["critic_obs_slice"]]
@@ -416,17 +405,8 @@ class MADDPGPolicy(BasePolicy):
                 "another env (another number of agents, or other observation sizes). Build the model on the env the "
                 "layout came from, or leave agent_layout out of policy_kwargs to take the env's own."
             )
-        unread = _uncovered(obs_read, n_obs)
-        if unread:
-            raise ValueError(
-                f"The agent layout ({described}) leaves observation entries {unread} of {n_obs} unread by every "
-                "network. A wrapper outside JointActionWrapper that changes the observation (frame stacking, "
-                "VecFrameStack, a resizing observation wrapper) does this, as the layout still describes the inner "
-                "env's observation: apply such a wrapper to each agent's observation on the PettingZoo env, inside "
-                "JointActionWrapper."
-            )
         action_slices = layout["action_slices"]
-        if max(stop for _, stop in action_slices) != n_act or _uncovered(action_slices, n_act):
+        if max(stop for _, stop in action_slices) != n_act or uncovered(action_slices, n_act):
             raise ValueError(
                 f"The agent layout's action slices {action_slices} do not make up the joint action of {n_act} "
                 "entries: the layout belongs to another env. Build the env with JointActionWrapper so that both agree."
