@@ -54,3 +54,26 @@ def test_the_figure_9_stage_plans_five_methods_of_two_algorithms_in_two_robots(t
     assert len(fig9) == 2 * 2 * 5 * 2 == len(set(fig9))  # two seeds each
     assert {run.split("/")[2] for run in fig9} == {"sgd", "rmsprop", "adam_fixed", "adama", "adama_adam"}
     assert {run.split("/")[0] for run in fig9} == {"maddpg", "dop"}
+
+
+def test_the_ant_state_actors_stage_builds_actors_that_read_the_global_state(tmp_path):
+    from sb3_adama import MADDPG
+    from sb3_adama.envs.mamujoco import make_mamujoco_env
+    from sb3_adama.experiments.config import evaluate_kwargs_string
+
+    assert planned("ant_state_actors", tmp_path) == ["maddpg/sb3_adama-Ant-4x2-v0/adama_adam/seed_0"]
+    # The stage's own arguments, as the shell passes them, build the model it trains.
+    command = subprocess.run(
+        ["bash", "-c", f'PY="echo" STUDY_OUT={tmp_path} bash {SCRIPT} ant_state_actors'],
+        cwd=ROOT, capture_output=True, text=True, timeout=60,
+    ).stdout  # fmt: skip
+    text = command.split("--hyperparams ", 1)[1].strip()
+    assert text.startswith("policy_kwargs=")
+    policy_kwargs = evaluate_kwargs_string(text.split("=", 1)[1], "policy_kwargs")
+    env = make_mamujoco_env("Ant", "4x2")
+    state = env.agent_layout["critic_obs_slice"]
+    assert policy_kwargs["agent_layout"]["obs_slices"] == [state] * 4
+    assert policy_kwargs["agent_layout"]["action_slices"] == env.agent_layout["action_slices"]
+    model = MADDPG("MlpPolicy", env, policy_kwargs=policy_kwargs, buffer_size=1000)
+    assert all(actor.mu[0].in_features == state[1] - state[0] for actor in model.actors)
+    env.close()

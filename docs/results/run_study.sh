@@ -14,6 +14,7 @@
 #   bash docs/results/run_study.sh spread      # mpe2 simple spread (N=3, 25 steps), 400k frames, 5 seeds
 #   bash docs/results/run_study.sh mujoco      # HalfCheetah 2x3 and Ant 4x2: MADDPG and DOP x AdaMa, SGD, RMSprop
 #   bash docs/results/run_study.sh mujoco_learn  # the learning configs (zoo_configs/*_mujoco.yml), 3e5 steps, 3 seeds
+#   bash docs/results/run_study.sh ant_state_actors  # a diagnostic: the 4x2 Ant default with actors that read the state
 #   bash docs/results/run_study.sh mujoco_long  # one seed of the default on to 1e6 steps per robot
 #   bash docs/results/run_study.sh fig9        # Figure 9 at the learning configs' setting, 1e5 steps, 2 seeds
 #   bash docs/results/run_study.sh l2          # a diagnostic: AdaMa with the budget l = 0.02 instead of 0.01
@@ -127,6 +128,19 @@ mujoco_learn)
         $PY -m sb3_adama.experiments run --algo dop --conf-file zoo_configs/dop_mujoco.yml "${common[@]}" \
             --methods adama_adam --controller l=0.002
     done
+    ;;
+ant_state_actors)
+    # Issue 16, a diagnostic of what the factorization costs in Ant: the 4x2 default run with every actor reading the
+    # global state (the critic's slice) instead of its own 42 local values: not decentralized execution, only what
+    # the local observations cost against a single agent that sees everything (docs/results/td3_check.py).
+    state=168,273
+    layout="dict(agents=['agent_0', 'agent_1', 'agent_2', 'agent_3'], obs_slices=[[$state]] * 4,
+        action_slices=[[0, 2], [2, 4], [4, 6], [6, 8]], critic_obs_slice=[$state])"
+    $PY -m sb3_adama.experiments run --algo maddpg --conf-file zoo_configs/maddpg_mujoco.yml --env sb3_adama/Ant-4x2-v0 \
+        --seeds "${SEEDS:-1}" --eval-freq 10000 --eval-episodes 10 --checkpoint-freq 50000 \
+        --output "$OUT/ant_state_actors" --no-save-model --no-progress-bar --workers 1 --methods adama_adam \
+        --controller l=0.002 --hyperparams "policy_kwargs=dict(net_arch=[256, 256], activation_fn=nn.ReLU,
+        optimizer_class=th.optim.Adam, n_critics=2, agent_layout=$layout)"
     ;;
 mujoco_long)
     # Issue 16: one seed of the default run (MADDPG, AdaMa on Adam, l = 2e-3) on to 1e6 env steps per robot, where
@@ -298,6 +312,12 @@ collect)
     done
     [ -f "$OUT/adam_tuned/summary.csv" ] && table "$OUT/adam_tuned" > "$TAB/adam_tuned.md"
     [ -d "$OUT/lsweep" ] && $PY docs/results/robustness.py "$OUT/lsweep" --figures "$FIG/lsweep" > "$TAB/lsweep.md"
+    # Issue 16: the MuJoCo setting that learns, and the one-agent TD3 check (SB3's TD3 against the package's).
+    [ -d "$OUT/mujoco_learn" ] && $PY docs/results/eval_table.py "$OUT/mujoco_learn" --every 20000 > "$TAB/mujoco_learn.md"
+    [ -d "$OUT/td3_check" ] && $PY docs/results/td3_check.py --timesteps 100000 --output "$OUT/td3_check" \
+        --table-only > "$TAB/td3_check.md"
+    [ -d "$OUT/td3_check_3e5" ] && $PY docs/results/td3_check.py --timesteps 300000 --output "$OUT/td3_check_3e5" \
+        --table-only --every 20000 > "$TAB/td3_check_3e5.md"
     $PY docs/results/fill_results.py
     ;;
 save)
