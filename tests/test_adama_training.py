@@ -104,3 +104,36 @@ def test_learning_rate_logger_on_sb3_td3(tmp_path):
     scalars = read_scalars(tmp_path)
     assert scalars["lr/actor"][-1] == pytest.approx(1e-3)
     assert scalars["lr/critic"][-1] == pytest.approx(1e-3)
+
+
+def read_steps(log_dir, tag):
+    run_dir = next(p for p in log_dir.iterdir() if p.is_dir())
+    events = EventAccumulator(str(run_dir))
+    events.Reload()
+    return [e.step for e in events.Scalars(tag)]
+
+
+@pytest.mark.parametrize("kwargs", [dict(gradient_steps=4), dict(gradient_steps=4, policy_delay=2)])
+def test_the_logger_writes_every_controller_step_of_a_train_call_that_makes_several(tmp_path, kwargs):
+    # Several gradient steps per train() call (several env copies do the same): each controller step is a point,
+    # with TD3's delay only the steps where the controller moved, at env steps spread over the rollout.
+    model = MADDPG("MlpPolicy", make_toy_env(), lr_controller="adama", tensorboard_log=str(tmp_path), seed=0,
+                   **dict(FAST, train_freq=(4, "step"), **kwargs))  # fmt: skip
+    model.learn(400, callback=LearningRateLogger(log_freq=1))
+    controller_steps = model._n_updates // kwargs.get("policy_delay", 1)
+    contributions = read_scalars(tmp_path)["adama/critic_contribution"]
+    assert len(contributions) == controller_steps == model.lr_controller.n_updates
+    steps = read_steps(tmp_path, "adama/critic_contribution")
+    assert steps == sorted(steps) and len(set(steps)) == len(steps) and steps[-1] <= model.num_timesteps
+    assert contributions[-1] == pytest.approx(model.lr_controller.critic_contribution, rel=1e-6)
+    assert model.controller_trace is None  # nothing is recorded once the logger is done
+
+
+def test_the_logger_keeps_every_log_freq_th_of_several_steps_per_train_call(tmp_path):
+    model = MADDPG("MlpPolicy", make_toy_env(), lr_controller="fixed", tensorboard_log=str(tmp_path), seed=0,
+                   **dict(FAST, train_freq=(4, "step"), gradient_steps=4))  # fmt: skip
+    model.learn(400, callback=LearningRateLogger(log_freq=3))
+    assert len(read_scalars(tmp_path)["lr/critic"]) == model._n_updates // 3
+    for bad in (2.5, "3", True):
+        with pytest.raises(ValueError, match="log_freq"):
+            LearningRateLogger(log_freq=bad)

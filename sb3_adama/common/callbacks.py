@@ -1,5 +1,7 @@
 """Callbacks that make AdaMa's learning rates visible while training runs."""
 
+from typing import Any
+
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.logger import TensorBoardOutputFormat
@@ -16,9 +18,12 @@ class LearningRateLogger(BaseCallback):
     budget, before clipping) whenever AdaMa set one. For other SB3 algorithms (TD3, SAC, ...) it records
     their optimizers' rates as ``lr/<network>``.
 
-    Values are those after the latest gradient step. With a tensorboard log they are written at every
-    ``log_freq`` gradient steps (x-axis: env steps); the other outputs (stdout, csv) get the latest values at
-    SB3's usual dumps.
+    For MADDPG / DOP the model hands the logger the values of every controller step (every gradient step, or every
+    ``policy_delay``-th with TD3's delay), also when one ``train()`` call makes several gradient steps (several env
+    copies, ``gradient_steps > 1``): with a tensorboard log, each ``log_freq``-th of them is written, the steps of
+    one ``train()`` call spread evenly over the env steps collected before it (x-axis: env steps). Other algorithms'
+    rates are read after each ``train()`` call. The other outputs (stdout, csv) get the latest values at SB3's usual
+    dumps.
 
     :param log_freq: log every this many gradient steps
     :param verbose: verbosity level
@@ -26,16 +31,20 @@ class LearningRateLogger(BaseCallback):
 
     def __init__(self, log_freq: int = 1, verbose: int = 0) -> None:
         super().__init__(verbose)
-        if log_freq < 1:
-            raise ValueError(f"log_freq must be >= 1, got {log_freq}.")
-        self.log_freq = log_freq
+        if not isinstance(log_freq, (int, np.integer)) or isinstance(log_freq, bool) or log_freq < 1:
+            raise ValueError(f"log_freq must be an integer >= 1, got {log_freq!r}.")
+        self.log_freq = int(log_freq)
         self._last_logged_update = 0
+        self._last_logged_timesteps = 0
 
     def _on_training_start(self) -> None:
         self._last_logged_update = self.model._n_updates
+        self._last_logged_timesteps = self.num_timesteps
         self._tensorboard = next(
             (fmt for fmt in self.logger.output_formats if isinstance(fmt, TensorBoardOutputFormat)), None
         )
+        if hasattr(self.model, "controller_trace"):
+            self.model.controller_trace = []  # MADDPG and DOP append (n_updates, values) at every controller step
 
     def _on_step(self) -> bool:
         self._maybe_log()
@@ -47,19 +56,37 @@ class LearningRateLogger(BaseCallback):
 
     def _on_training_end(self) -> None:
         self._maybe_log()
+        if hasattr(self.model, "controller_trace"):
+            self.model.controller_trace = None  # recording stops with the logger
 
     def _maybe_log(self) -> None:
-        n_updates = self.model._n_updates
-        if n_updates // self.log_freq <= self._last_logged_update // self.log_freq:
-            return
-        self._last_logged_update = n_updates
-        for key, value in self.values().items():
-            if not np.isfinite(value):
+        trace = getattr(self.model, "controller_trace", None)
+        if trace is None:
+            n_updates = self.model._n_updates
+            if n_updates // self.log_freq <= self._last_logged_update // self.log_freq:
+                return
+            entries = [(n_updates, self.values())]
+        else:
+            if not trace:
+                return
+            entries, trace[:] = list(trace), []
+        # The gradient steps of one train() call spread evenly over the env steps collected since the last one.
+        start, stop = self._last_logged_timesteps, self.num_timesteps
+        logged = False
+        for k, (n_updates, values) in enumerate(entries):
+            if n_updates // self.log_freq <= self._last_logged_update // self.log_freq:
                 continue
-            self.logger.record(key, value, exclude="tensorboard")
-            if self._tensorboard is not None:
-                self._tensorboard.writer.add_scalar(key, value, self.num_timesteps)
-        if self._tensorboard is not None:
+            self._last_logged_update = n_updates
+            logged = True
+            step = stop if len(entries) == 1 else start + round((k + 1) * (stop - start) / len(entries))
+            for key, value in values.items():
+                if not np.isfinite(value):
+                    continue
+                self.logger.record(key, value, exclude="tensorboard")
+                if self._tensorboard is not None:
+                    self._tensorboard.writer.add_scalar(key, value, step)
+        self._last_logged_timesteps = stop
+        if logged and self._tensorboard is not None:
             self._tensorboard.writer.flush()
 
     def values(self) -> dict[str, float]:
@@ -67,25 +94,7 @@ class LearningRateLogger(BaseCallback):
         controller = getattr(self.model, "lr_controller", None)
         if controller is None:
             return self._sb3_rates()
-        agents = self.model.policy.agent_layout["agents"]
-        actor_lrs = np.asarray(controller.actor_lrs, dtype=float)
-        norm = float(np.linalg.norm(actor_lrs))
-        out = {"lr/critic": float(controller.critic_lr), "lr/actor_norm": norm}
-        for agent, lr in zip(agents, actor_lrs):
-            out[f"lr/actor/{agent}"] = float(lr)
-            out[f"lr/actor_direction/{agent}"] = float(lr / norm) if norm > 0 else 0.0
-        if controller.critic_contribution is not None:
-            out["adama/critic_contribution"] = float(controller.critic_contribution)
-        if controller.actor_contributions is not None:
-            for agent, d in zip(agents, np.asarray(controller.actor_contributions, dtype=float)):
-                out[f"adama/actor_contribution/{agent}"] = float(d)
-        m = getattr(controller, "m", None)
-        if isinstance(m, (int, float)):
-            out["adama/m"] = float(m)
-        share = getattr(controller, "critic_share", None)
-        if isinstance(share, float):
-            out["adama/critic_share"] = share  # the target of l_c / l before clipping (AdaMa's balance)
-        return out
+        return controller_values(controller, self.model.policy.agent_layout["agents"])
 
     def _sb3_rates(self) -> dict[str, float]:
         out = {}
@@ -97,3 +106,25 @@ class LearningRateLogger(BaseCallback):
         if optimizer is not None:
             out["lr/ent_coef"] = float(optimizer.param_groups[0]["lr"])
         return out
+
+
+def controller_values(controller: Any, agents: list[str]) -> dict[str, float]:
+    """A controller's rates and contributions now, by :class:`LearningRateLogger`'s keys."""
+    actor_lrs = np.asarray(controller.actor_lrs, dtype=float)
+    norm = float(np.linalg.norm(actor_lrs))
+    out = {"lr/critic": float(controller.critic_lr), "lr/actor_norm": norm}
+    for agent, lr in zip(agents, actor_lrs):
+        out[f"lr/actor/{agent}"] = float(lr)
+        out[f"lr/actor_direction/{agent}"] = float(lr / norm) if norm > 0 else 0.0
+    if controller.critic_contribution is not None:
+        out["adama/critic_contribution"] = float(controller.critic_contribution)
+    if controller.actor_contributions is not None:
+        for agent, d in zip(agents, np.asarray(controller.actor_contributions, dtype=float)):
+            out[f"adama/actor_contribution/{agent}"] = float(d)
+    m = getattr(controller, "m", None)
+    if isinstance(m, (int, float)):
+        out["adama/m"] = float(m)
+    share = getattr(controller, "critic_share", None)
+    if isinstance(share, float):
+        out["adama/critic_share"] = share  # the target of l_c / l before clipping (AdaMa's balance)
+    return out

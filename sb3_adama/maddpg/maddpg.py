@@ -20,6 +20,7 @@ from stable_baselines3.common.utils import polyak_update
 from stable_baselines3.common.vec_env import VecEnv
 from torch.nn import functional as F
 
+from sb3_adama.common.callbacks import controller_values
 from sb3_adama.common.lr_controllers import LRController, make_lr_controller
 from sb3_adama.common.optim_directions import update_direction, update_directions
 from sb3_adama.common.utils import is_integer, is_plain_sgd
@@ -153,6 +154,8 @@ class MADDPG(OffPolicyAlgorithm):
     policy_delay: int = 1
     target_policy_noise: float = 0.0
     target_noise_clip: float = 0.5
+    # (n_updates, values) of every controller step while a LearningRateLogger trains with the model, else None.
+    controller_trace: list[tuple[int, dict[str, float]]] | None = None
 
     def __init__(
         self,
@@ -360,7 +363,7 @@ class MADDPG(OffPolicyAlgorithm):
             del self._saved_random_state
 
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "actors", "critic", "_rng"]
+        return [*super()._excluded_save_params(), "actors", "critic", "_rng", "controller_trace"]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         return ["policy", "policy.critic_optimizer", "policy.actors_optimizer"], []
@@ -566,6 +569,9 @@ class MADDPG(OffPolicyAlgorithm):
                 # Learning-rate step: eq. (2) for l_c and ||l_a||, then eq. (1) or (3) for the direction of l_a.
                 self.lr_controller.step(critic_contribution, actor_contributions)
                 self._apply_learning_rates()
+                if self.controller_trace is not None:  # a LearningRateLogger reads every controller step
+                    agents = self.policy.agent_layout["agents"]
+                    self.controller_trace.append((self._n_updates, controller_values(self.lr_controller, agents)))
 
             # Parameter steps: phi <- phi - l_c d(delta)/d(phi), theta_i <- theta_i + l_a_i g_i (Algorithm 1, 12-13),
             # through the optimizers (plain SGD is exactly these formulas).
