@@ -285,3 +285,56 @@ def test_bad_arguments_raise_clear_errors():
         MADDPG("MlpPolicy", env, policy_kwargs=dict(agent_layout=dict(layout, action_shapes=[[2, 2], [2]])))
     # Agents may share observation entries (overlapping slices), as long as every entry is read.
     MADDPG("MlpPolicy", env, policy_kwargs=dict(agent_layout=dict(layout, obs_slices=[[0, 6], [2, 8]])))
+
+
+def test_one_controller_instance_is_not_shared_by_two_models():
+    from sb3_adama import AdaMa
+
+    controller = AdaMa(l=0.02, m=5.0)
+    MADDPG("MlpPolicy", make_toy_env(), lr_controller=controller, learning_starts=20, batch_size=8)
+    with pytest.raises(ValueError, match="already in use by another model"):
+        MADDPG("MlpPolicy", make_toy_env(), lr_controller=controller, learning_starts=20, batch_size=8)
+
+
+def test_a_controller_of_the_users_own_that_hands_out_a_bad_rate_stops_training_with_its_name():
+    from sb3_adama.common.lr_controllers import LRController
+
+    class Flipping(LRController):
+        """Fine at first, then a negative actor rate (descent turned into ascent) or a NaN critic rate."""
+
+        def __init__(self, bad: str) -> None:
+            super().__init__()
+            self.bad = bad
+
+        def _initial_rates(self) -> None:
+            self.critic_lr, self.actor_lrs = 1e-3, np.full(self.n_agents, 1e-3)
+
+        def _update(self, critic_contribution, actor_contributions) -> None:
+            if self.bad == "negative":
+                self.actor_lrs = -self.actor_lrs
+            else:
+                self.critic_lr = float("nan")
+
+    for bad in ("negative", "nan"):
+        model = MADDPG("MlpPolicy", make_toy_env(), lr_controller=Flipping(bad), learning_starts=20, batch_size=8)
+        with pytest.raises(ValueError, match="Flipping gave the rates .* must be finite and >= 0"):
+            model.learn(60)
+
+
+def test_a_critic_that_diverges_is_said_once():
+    # Rewards of 1e30 and plain SGD: the TD loss overflows within a few updates.
+    from toy_envs import ToyTeamEnv
+
+    from sb3_adama import JointActionWrapper
+
+    class Huge(ToyTeamEnv):
+        def step(self, actions):
+            obs, rewards, terminations, truncations, infos = super().step(actions)
+            return obs, {agent: 1e30 for agent in rewards}, terminations, truncations, infos
+
+    model = MADDPG("MlpPolicy", JointActionWrapper(Huge()), lr_controller="fixed", learning_starts=20, batch_size=8,
+                   policy_kwargs=dict(optimizer_class=th.optim.SGD))  # fmt: skip
+    with pytest.warns(RuntimeWarning, match="training has diverged") as caught:
+        model.learn(200)
+    assert sum("diverged" in str(w.message) for w in caught) == 1
+    assert np.isfinite(model.lr_controller.critic_lr)

@@ -1,6 +1,7 @@
 """Single-critic MADDPG with learning rates from a pluggable controller (AdaMa)."""
 
 import io
+import math
 import pathlib
 import warnings
 from collections.abc import Iterable, Sequence
@@ -156,6 +157,7 @@ class MADDPG(OffPolicyAlgorithm):
     target_noise_clip: float = 0.5
     # (n_updates, values) of every controller step while a LearningRateLogger trains with the model, else None.
     controller_trace: list[tuple[int, dict[str, float]]] | None = None
+    _divergence_warned: bool = False  # a diverged critic is said once
 
     def __init__(
         self,
@@ -208,6 +210,13 @@ class MADDPG(OffPolicyAlgorithm):
         # Any whole number: -1 (or below) as many gradient steps as env steps collected, 0 none.
         gradient_steps = _count(gradient_steps, "gradient_steps", -(2**62), "per train_freq; -1: one per env step")
         _check_rates(tau, gamma)
+        if isinstance(lr_controller, LRController) and lr_controller.n_agents is not None:
+            # Two models stepping one controller would each move the other's rates and running statistics.
+            raise ValueError(
+                f"This {type(lr_controller).__name__} is already in use by another model (set up for "
+                f"{lr_controller.n_agents} agents, {lr_controller.n_updates} updates): give each model a controller "
+                "of its own (a new instance, or the alias and lr_controller_kwargs)."
+            )
         if target_update_interval < 1:
             raise ValueError(f"target_update_interval must be >= 1, got {target_update_interval}.")
         if not 0.0 <= exploration_final_eps <= 1.0 or not 0.0 <= exploration_initial_eps <= 1.0:
@@ -529,10 +538,18 @@ class MADDPG(OffPolicyAlgorithm):
     # ------------------------------------------------------------------ the update
 
     def _apply_learning_rates(self) -> None:
-        """Give the optimizers the controller's rates: the only place rates come from."""
-        self.policy.critic_optimizer.param_groups[0]["lr"] = float(self.lr_controller.critic_lr)
-        for group, lr in zip(self.policy.actors_optimizer.param_groups, self.lr_controller.actor_lrs):
-            group["lr"] = float(lr)
+        """Give the optimizers the controller's rates: the only place rates come from (checked: a controller of the
+        user's own could hand out a NaN, or a negative rate, which would turn descent into ascent)."""
+        critic_lr = float(self.lr_controller.critic_lr)
+        actor_lrs = [float(lr) for lr in self.lr_controller.actor_lrs]
+        if not all(math.isfinite(lr) and lr >= 0 for lr in (critic_lr, *actor_lrs)):
+            raise ValueError(
+                f"{type(self.lr_controller).__name__} gave the rates l_c = {critic_lr}, l_a = {actor_lrs} at update "
+                f"{self._n_updates}: learning rates must be finite and >= 0."
+            )
+        self.policy.critic_optimizer.param_groups[0]["lr"] = critic_lr
+        for group, lr in zip(self.policy.actors_optimizer.param_groups, actor_lrs):
+            group["lr"] = lr
 
     def _update_learning_rate(self, optimizers: list[th.optim.Optimizer] | th.optim.Optimizer) -> None:
         # SB3's schedule would overwrite the controller's rates.
@@ -592,6 +609,15 @@ class MADDPG(OffPolicyAlgorithm):
 
             critic_losses.append(critic_loss.item())
 
+        if not self._divergence_warned and not all(math.isfinite(loss) for loss in critic_losses):
+            self._divergence_warned = True
+            warnings.warn(
+                f"The critic's TD loss is no longer finite (update {self._n_updates}, {self.num_timesteps} env steps): "
+                "training has diverged, and the networks' parameters, actions and returns are NaN from here on "
+                "(the learning rates stay finite). Lower the rate budget learning_rate (l), or scale the rewards.",
+                RuntimeWarning,
+                stacklevel=2,
+            )
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         self.logger.record("train/critic_loss", float(np.mean(critic_losses)))
         if actor_objectives:
