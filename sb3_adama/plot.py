@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 
 from sb3_adama.common.utils import optional_import
+from sb3_adama.experiments.tables import check_one_method_per_label
 
 KINDS = ("curves", "actor-rates", "rates", "critic-contribution")
 DIRECTION_CONTROLLERS = ("adama", "adaptive_direction")
@@ -84,6 +85,12 @@ def load_results(input_dir: str | pathlib.Path) -> list[dict[str, Any]]:
 
         if not input_dir.is_dir():
             raise ValueError(f"{str(input_dir)!r} is not a folder: pass --input with the OUTPUT of `experiments run`.")
+        if not run_folders(input_dir):
+            # Nothing is written there: a folder one level too deep (or any other) must not get results files.
+            raise ValueError(
+                f"{str(input_dir)!r} holds no run of `python -m sb3_adama.experiments run` (no "
+                "<algo>/<env>/<method>/seed_<n> folders): pass --input with that command's --output folder."
+            )
         collect_results(input_dir)
     rows = []
     with path.open(newline="") as file:
@@ -224,6 +231,9 @@ def _select(
     """
     groups: dict[tuple[str, str], list[tuple[pathlib.Path, dict[str, Any]]]] = defaultdict(list)
     for index, input_dir in enumerate(inputs):
+        if labels:
+            found = [settings["method"] for _, settings in run_folders(input_dir)]
+            check_one_method_per_label(input_dir, labels[index], [m for m in found if not methods or m in methods])
         for run_dir, settings in run_folders(input_dir):
             if settings["seed"] != seed or settings["model_kwargs"].get("lr_controller") not in controllers:
                 continue
@@ -345,12 +355,14 @@ def make_figures(
     if "curves" in kinds:
         rows = []
         for index, folder in enumerate(inputs):
-            for row in load_results(folder):
-                if (algo and row["algo"] != algo) or (envs and row["env"] not in envs):
-                    continue
-                if methods and row["method"] not in methods:
-                    continue
-                rows.append({**row, "method": labels[index]} if labels else row)
+            selected = [
+                row for row in load_results(folder)
+                if not ((algo and row["algo"] != algo) or (envs and row["env"] not in envs))
+                and not (methods and row["method"] not in methods)
+            ]  # fmt: skip
+            if labels:
+                check_one_method_per_label(folder, labels[index], [row["method"] for row in selected])
+            rows += [{**row, "method": labels[index]} if labels else row for row in selected]
         for group_algo in dict.fromkeys(row["algo"] for row in rows):
             figure = figure_learning_curves(
                 [row for row in rows if row["algo"] == group_algo], x, envs, labels or methods

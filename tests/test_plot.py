@@ -84,3 +84,17 @@ def test_labels_tell_apart_runs_of_one_method_from_several_folders(small_log, tm
     assert titles == ["m = 40, GT, seed 0", "m = 60, GT, seed 0"]
     with pytest.raises(ValueError, match="one label per --input"):
         plot.make_figures(["curves"], [small_log, small_log], tmp_path, labels=["only one"])
+    # Without --methods, the folder's adama and fixed runs would be one curve under one label: refused.
+    for kinds in (["curves"], ["rates"]):
+        with pytest.raises(ValueError, match=r"hold the methods \['adama', 'fixed'\]"):
+            plot.make_figures(kinds, [small_log], tmp_path, labels=["one"])
+
+
+def test_an_input_folder_without_runs_is_refused_and_left_as_it_was(small_log, tmp_path):
+    import sb3_adama.plot as plot
+
+    too_deep = small_log / "maddpg"  # one level below the runner's output
+    before = sorted(p.name for p in too_deep.iterdir())
+    with pytest.raises(ValueError, match="holds no run of"):
+        plot.make_figures(["curves"], [too_deep], tmp_path)
+    assert sorted(p.name for p in too_deep.iterdir()) == before  # no results.csv / summary.csv written there

@@ -101,14 +101,15 @@ def test_labels_name_the_runs_of_each_input(summary, tmp_path, capsys):
     other = tmp_path / "other"
     other.mkdir()
     write_summary(other / "summary.csv", [(GT, "adama", 0, -20.0, 1.0), (GT, "adama", 1, -22.0, 1.0)])
-    assert main(["table", str(other), str(summary), "--labels", "m = 40,m = auto", "--env", "gt"]) == 0
-    table = rows(capsys.readouterr().out)
-    assert list(table) == ["m = 40", "m = auto"]
-    assert table["m = 40"][0].startswith("-21.00 ± 1.00")
-    assert table["m = auto"][0].startswith("**-11.60** ± 0.68 (n=5)")  # its adama and fixed runs, 5 seeds, together
+    # A label names one method's runs: an input holding several (adama and fixed) would pool them as one row.
+    with pytest.raises(SystemExit):
+        main(["table", str(other), str(summary), "--labels", "m = 40,m = auto", "--env", "gt"])
+    assert "hold the methods ['adama', 'adaptive_magnitude', 'fixed']" in capsys.readouterr().err
     # --methods picks the runs by their own names before the labels rename them.
     assert main(["table", str(other), str(summary), "--labels", "a,b", "--env", "gt", "--methods", "adama"]) == 0
     table = rows(capsys.readouterr().out)
+    assert list(table) == ["a", "b"]
+    assert table["a"][0].startswith("-21.00 ± 1.00")
     assert table["b"][0].startswith("**-12.00** ± 1.15 (n=3)")
     with pytest.raises(SystemExit):
         main(["table", str(other), "--labels", "a,b"])

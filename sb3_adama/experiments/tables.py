@@ -10,6 +10,7 @@ import dataclasses
 import math
 import pathlib
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
@@ -64,6 +65,16 @@ def _span(values: list[int]) -> str:
     return f"{low:,}" if low == high else f"{low:,}–{high:,}"
 
 
+def check_one_method_per_label(path: Any, label: str, methods: Sequence[str]) -> None:
+    """A label names one input's runs of one method: refuse an input whose runs (as selected) hold several."""
+    found = sorted(set(methods))
+    if len(found) > 1:
+        raise ValueError(
+            f"--labels gives {str(path)!r} the one name {label!r}, but its runs hold the methods {found}, which would "
+            "be pooled as one: pick one with --methods, or leave --labels out."
+        )
+
+
 def load_cells(
     paths: Sequence[str | pathlib.Path], labels: Sequence[str] | None = None, methods: Sequence[str] | None = None
 ) -> list[Cell]:
@@ -84,11 +95,12 @@ def load_cells(
             "once a run has finished) or a summary.csv",
         )  # fmt: skip
         with summary.open(newline="") as file:
-            for row in csv.DictReader(file):
-                if methods and row["method"] not in methods:
-                    continue
-                method = labels[index] if labels else row["method"]
-                groups.setdefault((row["algo"], row["env"], method), []).append(row)
+            rows = [row for row in csv.DictReader(file) if not methods or row["method"] in methods]
+        if labels:
+            check_one_method_per_label(path, labels[index], [row["method"] for row in rows])
+        for row in rows:
+            method = labels[index] if labels else row["method"]
+            groups.setdefault((row["algo"], row["env"], method), []).append(row)
     return [
         Cell(
             algo,
