@@ -442,7 +442,15 @@ def main(argv: list[str] | None = None) -> int:
     for path in paths:
         print(path)
     if not paths:
-        print("No figure written: no run matches (see --algo, --env, --methods, --seed).", file=sys.stderr)
+        found = [settings for folder in args.input or ["runs/experiments"] for _, settings in run_folders(folder)]
+        held = {key: sorted({str(s[key]) for s in found}) for key in ("algo", "env", "method", "seed")}
+        print(
+            "No figure written: no run matches --algo, --env, --methods and --seed. The inputs hold "
+            + "; ".join(f"{key}s {values}" for key, values in held.items())
+            + ". The rates, actor-rates and critic-contribution figures draw only runs whose controller adapts "
+            "(not fixed rates), and only where the runs made gradient steps.",
+            file=sys.stderr,
+        )
         return 1
     return 0
 

@@ -65,6 +65,8 @@ def test_filters_and_bad_input(small_log, tmp_path, capsys):
     assert [path.name for path in tmp_path.iterdir()] == ["curves_maddpg.png"]
     # Only AdaMa adapts the rates among these runs; asking for Fixed lr's rates finds nothing to draw.
     assert main(["rates", "--input", str(small_log), "--output", str(tmp_path / "none"), "--methods", "fixed"]) == 1
+    err = capsys.readouterr().err  # what the inputs hold, and why a fixed-rate run draws no rates
+    assert "methods ['adama', 'fixed']" in err and "seeds ['0', '1']" in err and "whose controller adapts" in err
     with pytest.raises(SystemExit):
         main(["curves", "--input", str(tmp_path / "missing")])
     assert "not a folder" in capsys.readouterr().err
