@@ -239,6 +239,9 @@ def test_the_td3_check_gives_sb3s_td3_and_maddpg_the_same_settings():
                  "target_policy_noise", "target_noise_clip"):  # fmt: skip
         assert getattr(sb3, name) == getattr(ours, name), name
     assert sb3.learning_starts == 25_000 and sb3.train_freq == ours.train_freq
+    # SB3's TD3 steps its targets at every actor update (every policy_delay-th); MADDPG only every
+    # target_update_interval-th update among those.
+    assert ours.target_update_interval == 1
     assert sb3.policy.critic.n_critics == 2 and len(ours.policy.critic.critics) == 2
     assert ours.lr_controller.critic_lr == ours.lr_controller.actor_lr_norm == 3e-4 == sb3.learning_rate
     assert float(sb3.action_noise._sigma[0]) == float(ours.action_noise._sigma[0]) == 0.1

@@ -63,6 +63,9 @@ def make_model(
         "MlpPolicy", env, lr_controller="fixed",
         lr_controller_kwargs=dict(critic_lr=learning_rate, actor_lr_norm=learning_rate),
         action_noise=noise, exploration_initial_eps=0.0, exploration_final_eps=0.0, exploration_episodes=0,
+        # Targets after every actor update, as SB3's TD3 (MADDPG's own default, the paper's MPE setting, is every
+        # 20th update: before session 8 this check ran with it, a diagnostic bug that slowed its targets tenfold).
+        target_update_interval=1,
         policy_kwargs=dict(net_arch=[256, 256], optimizer_class=th.optim.Adam, n_critics=2),
         seed=seed, **settings, **TD3_SETTINGS,
     )  # fmt: skip
