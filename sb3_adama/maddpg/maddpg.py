@@ -208,7 +208,11 @@ class MADDPG(OffPolicyAlgorithm):
         buffer_size = _count(buffer_size, "buffer_size", 1, "transitions kept")
         learning_starts = _count(learning_starts, "learning_starts", 0, "env steps before learning")
         # Any whole number: -1 (or below) as many gradient steps as env steps collected, 0 none.
-        gradient_steps = _count(gradient_steps, "gradient_steps", -(2**62), "per train_freq; -1: one per env step")
+        if not (_is_number(gradient_steps) and np.isfinite(gradient_steps) and float(gradient_steps).is_integer()):
+            raise ValueError(
+                f"gradient_steps must be a whole number (per train_freq; -1: one per env step), got {gradient_steps!r}."
+            )
+        gradient_steps = int(gradient_steps)
         _check_rates(tau, gamma)
         if isinstance(lr_controller, LRController) and lr_controller.n_agents is not None:
             # Two models stepping one controller would each move the other's rates and running statistics.
