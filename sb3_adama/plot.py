@@ -231,10 +231,11 @@ def _select(
     """
     groups: dict[tuple[str, str], list[tuple[pathlib.Path, dict[str, Any]]]] = defaultdict(list)
     for index, input_dir in enumerate(inputs):
+        folders = run_folders(input_dir)
         if labels:
-            found = [settings["method"] for _, settings in run_folders(input_dir)]
+            found = [settings["method"] for _, settings in folders]
             check_one_method_per_label(input_dir, labels[index], [m for m in found if not methods or m in methods])
-        for run_dir, settings in run_folders(input_dir):
+        for run_dir, settings in folders:
             if settings["seed"] != seed or settings["model_kwargs"].get("lr_controller") not in controllers:
                 continue
             if (algo and settings["algo"] != algo) or (envs and settings["env"] not in envs):

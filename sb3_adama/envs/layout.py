@@ -58,11 +58,18 @@ def make_agent_layout(
     }
     if action_shapes is not None:
         shapes = [[int(n) for n in shape] for shape in action_shapes]
-        if len(shapes) != len(agents) or any(math.prod(shape) != int(dim) for shape, dim in zip(shapes, action_dims)):
-            raise ValueError(f"action_shapes {shapes} do not match the action sizes {list(action_dims)}.")
+        check_action_shapes(shapes, action_slices)
         if any(len(shape) != 1 for shape in shapes):
             layout["action_shapes"] = shapes
     return layout
+
+
+def check_action_shapes(shapes: Sequence[Sequence[int]], action_slices: Sequence[Sequence[int]]) -> None:
+    """Each agent's action shape must hold as many entries as its slice of the joint action."""
+    if len(shapes) != len(action_slices) or any(
+        math.prod(shape) != stop - start for shape, (start, stop) in zip(shapes, action_slices)
+    ):
+        raise ValueError(f"action_shapes {list(shapes)} do not fit the action slices {list(action_slices)}.")
 
 
 def single_agent_layout(obs_dim: int, action_dim: int) -> AgentLayout:

@@ -91,6 +91,14 @@ def _make_env(spec: RunSpec, n_envs: int, seed: int) -> VecEnv:
     return make_env(spec.env_id, n_envs, seed, dict(spec.env_kwargs))
 
 
+def _new_model(spec: RunSpec, env: VecEnv, device: str, tensorboard_log: str | None = None) -> Any:
+    """The run's model, untrained, on ``env``: its algorithm with its constructor arguments and action noise."""
+    kwargs = with_action_noise(spec.constructor_kwargs(), int(np.prod(env.action_space.shape)))
+    return algorithm_class(spec.algo)(
+        env=env, tensorboard_log=tensorboard_log, seed=spec.seed, device=device, verbose=0, **kwargs
+    )
+
+
 def check_constructible(specs: Sequence[RunSpec]) -> None:
     """
     Build the model of every distinct setting of ``specs`` once (seeds aside), before any run starts or any folder
@@ -108,11 +116,7 @@ def check_constructible(specs: Sequence[RunSpec]) -> None:
         checked.add(key)
         env = _make_env(spec, 1, spec.seed)
         try:
-            n_actions = int(np.prod(env.action_space.shape))
-            model = algorithm_class(spec.algo)(
-                env=env, seed=spec.seed, device="cpu", verbose=0,
-                **with_action_noise(spec.constructor_kwargs(), n_actions),
-            )  # fmt: skip
+            model = _new_model(spec, env, device="cpu")
         except (TypeError, ValueError, AssertionError) as error:
             raise ValueError(f"{spec.name}: {spec.algo.upper()} refuses these settings: {error}") from error
         finally:
@@ -226,19 +230,13 @@ def _train(spec: RunSpec, report: Callable[[int, float | None], None] | None) ->
     eval_env = _make_env(spec, spec.eval_episodes if is_mpe(spec.env_id) else 1, EVAL_SEED)
     from sb3_adama.common.callbacks import LearningRateLogger
 
-    algorithm = algorithm_class(spec.algo)
     if checkpoint is None:
-        model = algorithm(
-            env=env,
-            tensorboard_log=str(spec.path / "tb") if spec.tensorboard else None,
-            seed=spec.seed,
-            device=spec.device,
-            verbose=0,
-            **with_action_noise(spec.constructor_kwargs(), int(np.prod(env.action_space.shape))),
-        )
+        model = _new_model(spec, env, spec.device, str(spec.path / "tb") if spec.tensorboard else None)
     else:
         env = restore_env(env, _read_pickle(checkpoint.path / "env.pkl"))
-        model = algorithm.load(checkpoint.path / "model.zip", env=env, device=spec.device, force_reset=False)
+        model = algorithm_class(spec.algo).load(
+            checkpoint.path / "model.zip", env=env, device=spec.device, force_reset=False
+        )
         load_buffer(model.replay_buffer, checkpoint.path / "buffer.npz")
     record = checkpoint.state["record"] if checkpoint is not None else None
     recorder = EvaluationRecorder(

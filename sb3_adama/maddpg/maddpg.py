@@ -65,11 +65,13 @@ def _is_number(value: Any) -> bool:
     return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
 
 
-def _count(value: Any, name: str, minimum: int, what: str) -> int:
+def _count(value: Any, name: str, minimum: int | None, what: str) -> int:
     """An int count (a whole float such as YAML's or ``literal_eval``'s ``1e4`` becomes one), at least ``minimum``."""
-    if _is_number(value) and np.isfinite(value) and float(value).is_integer() and value >= minimum:
-        return int(value)
-    raise ValueError(f"{name} must be a whole number >= {minimum} ({what}), got {value!r}.")
+    if _is_number(value) and np.isfinite(value) and float(value).is_integer():
+        if minimum is None or value >= minimum:
+            return int(value)
+    bound = "" if minimum is None else f" >= {minimum}"
+    raise ValueError(f"{name} must be a whole number{bound} ({what}), got {value!r}.")
 
 
 def _check_rates(tau: Any, gamma: Any) -> None:
@@ -208,11 +210,7 @@ class MADDPG(OffPolicyAlgorithm):
         buffer_size = _count(buffer_size, "buffer_size", 1, "transitions kept")
         learning_starts = _count(learning_starts, "learning_starts", 0, "env steps before learning")
         # Any whole number: -1 (or below) as many gradient steps as env steps collected, 0 none.
-        if not (_is_number(gradient_steps) and np.isfinite(gradient_steps) and float(gradient_steps).is_integer()):
-            raise ValueError(
-                f"gradient_steps must be a whole number (per train_freq; -1: one per env step), got {gradient_steps!r}."
-            )
-        gradient_steps = int(gradient_steps)
+        gradient_steps = _count(gradient_steps, "gradient_steps", None, "per train_freq; -1: one per env step")
         _check_rates(tau, gamma)
         if isinstance(lr_controller, LRController) and lr_controller.n_agents is not None:
             # Two models stepping one controller would each move the other's rates and running statistics.

@@ -1,7 +1,6 @@
 """Policies for MADDPG: one deterministic actor per agent and one joint critic."""
 
 import copy
-import math
 from typing import Any
 
 import torch as th
@@ -12,7 +11,7 @@ from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from torch import nn
 
 from sb3_adama.common.utils import is_integer
-from sb3_adama.envs.layout import AgentLayout, single_agent_layout, uncovered
+from sb3_adama.envs.layout import AgentLayout, check_action_shapes, single_agent_layout, uncovered
 
 # Activations under which an MLP is piecewise linear in its input: its Hessian is zero almost everywhere.
 PIECEWISE_LINEAR_ACTIVATIONS = (nn.ReLU, nn.LeakyReLU, nn.PReLU, nn.ReLU6, nn.Hardtanh, nn.Identity)
@@ -411,12 +410,8 @@ class MADDPGPolicy(BasePolicy):
                 f"The agent layout's action slices {action_slices} do not make up the joint action of {n_act} "
                 "entries: the layout belongs to another env. Build the env with JointActionWrapper so that both agree."
             )
-        shapes = layout.get("action_shapes")
-        if shapes is not None and (
-            len(shapes) != len(action_slices)
-            or any(math.prod(shape) != stop - start for shape, (start, stop) in zip(shapes, action_slices))
-        ):
-            raise ValueError(f"The agent layout's action_shapes {shapes} do not fit its action slices {action_slices}")
+        if layout.get("action_shapes") is not None:
+            check_action_shapes(layout["action_shapes"], action_slices)
 
     @property
     def n_agents(self) -> int:
