@@ -11,7 +11,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 
 import sb3_adama
 from sb3_adama import DOP, MADDPG
-from sb3_adama.envs.mamujoco import PAPER_TASKS, TABLE2, make_mamujoco_env, table2_kwargs
+from sb3_adama.envs.mamujoco import PAPER_TASKS, TABLE2, learning_kwargs, make_mamujoco_env, table2_kwargs
 
 HALFCHEETAH, ANT = "sb3_adama/HalfCheetah-2x3-v0", "sb3_adama/Ant-4x2-v0"
 # Tiny budgets: the paper's settings (Table 2) with a short horizon, so that a few thousand steps hold enough
@@ -203,6 +203,61 @@ def test_table2_values_and_baseline_rates():
 
     mamujoco.TABLE2["maddpg"][ANT]["policy_kwargs"]["agent_layout"] = "from another env"
     assert "agent_layout" not in mamujoco.TABLE2["maddpg"][ANT]["policy_kwargs"]
+
+
+@pytest.mark.parametrize("env_id", [HALFCHEETAH, ANT])
+@pytest.mark.parametrize("algo", [MADDPG, DOP])
+def test_learning_kwargs_build_the_learning_configs_setting_and_train(algo, env_id):
+    from stable_baselines3.common.noise import NormalActionNoise
+
+    from sb3_adama.common.lr_controllers import AdaMa, FixedLR
+
+    name = algo.__name__.lower()
+    model = algo("MlpPolicy", env_id, **learning_kwargs(name, env_id))
+    # The setting of zoo_configs/<algo>_mujoco.yml: one update per env step, batch 256, 256x256 Adam, tau 0.005.
+    assert (model.batch_size, model.learning_starts, model.tau, model.gamma) == (256, 5000, 0.005, 0.99)
+    assert (model.train_freq.frequency, model.train_freq.unit.value, model.gradient_steps) == (1, "step", 1)
+    assert type(model.policy.critic_optimizer) is th.optim.Adam
+    assert [layer.out_features for layer in model.actors[0].mu if isinstance(layer, th.nn.Linear)][:2] == [256, 256]
+    # The default controller at the configs' budget l = 2e-3, with m chosen from the first updates.
+    controller = model.lr_controller
+    assert type(controller) is AdaMa and controller.auto_m
+    assert controller.critic_lr + controller.actor_lr_norm == pytest.approx(2e-3)
+    n_actions = {HALFCHEETAH: 6, ANT: 8}[env_id]
+    if env_id == ANT:  # TD3's refinements and Gaussian exploration noise
+        assert (model.policy_delay, model.target_policy_noise, model.target_noise_clip) == (2, 0.2, 0.5)
+        assert model.policy.n_critics == 2
+        assert isinstance(model.action_noise, NormalActionNoise)
+        assert model.action_noise().shape == (n_actions,)
+        np.testing.assert_allclose(model.action_noise._sigma, 0.1)
+    else:  # eps-mixing, as the paper explores
+        assert model.action_noise is None and model.exploration_final_eps == 0.1
+    fixed = algo("MlpPolicy", env_id, **learning_kwargs(name, env_id, "fixed"))
+    assert type(fixed.lr_controller) is FixedLR and type(fixed.policy.critic_optimizer) is th.optim.Adam
+    assert fixed.lr_controller.critic_lr == pytest.approx(1e-3)
+    np.testing.assert_allclose(fixed.lr_controller.actor_lrs, 1e-3)
+    # It trains (a short warm-up here), and the rates stay finite and positive.
+    kwargs = {**learning_kwargs(name, env_id), "learning_starts": 300, "buffer_size": 2_000}
+    model = algo("MlpPolicy", make_mamujoco_env(*PAPER_TASKS[env_id], max_episode_steps=100), seed=0, **kwargs)
+    model.learn(400)
+    assert model._n_updates >= 90 and th.isfinite(flat_params(model.policy)).all()
+    rates = np.array([model.lr_controller.critic_lr, *model.lr_controller.actor_lrs])
+    assert np.all(np.isfinite(rates)) and np.all(rates > 0)
+
+
+def test_learning_kwargs_hand_out_copies_and_refuse_what_they_do_not_cover():
+    first = learning_kwargs("maddpg", ANT)
+    first["policy_kwargs"]["net_arch"].append(7)
+    first["action_noise"]._sigma[:] = 5.0
+    second = learning_kwargs("maddpg", ANT)
+    assert second["policy_kwargs"]["net_arch"] == [256, 256]
+    np.testing.assert_allclose(second["action_noise"]._sigma, 0.1)
+    with pytest.raises(ValueError, match="algorithms \\['maddpg', 'dop'\\], got 'td3'"):
+        learning_kwargs("td3", ANT)
+    with pytest.raises(ValueError, match="cover the envs"):
+        learning_kwargs("maddpg", "sb3_adama/MaMuJoCo-v0")
+    with pytest.raises(ValueError, match="controller must be one of \\('adama', 'fixed'\\), got 'adam'"):
+        learning_kwargs("maddpg", ANT, "adam")
 
 
 def test_errors_name_the_fix():

@@ -278,3 +278,39 @@ def table2_kwargs(algo: str, env_id: str, optimizer: str = "adama") -> dict[str,
     kwargs["lr_controller_kwargs"] = dict(controller_settings(_zoo_entry(algo, env_id), "fixed"))
     kwargs["policy_kwargs"]["optimizer_class"] = th.optim.SGD if optimizer == "sgd" else th.optim.RMSprop
     return kwargs
+
+
+LEARNING_CONTROLLERS = ("adama", "fixed")
+
+
+def learning_kwargs(algo: str, env_id: str, controller: str = "adama") -> dict[str, Any]:
+    """
+    Constructor arguments of the MaMuJoCo setting meant to learn to run (beyond the paper), read from
+    ``zoo_configs/<algo>_mujoco.yml`` (the one source, which ``python -m sb3_adama.zoo train --conf-file`` and the
+    study read too): one gradient step per env step, batch 256, 256x256 networks with Adam, tau = 0.005, 5,000
+    uniform warm-up steps; in Ant, TD3's refinements and Gaussian exploration noise (as ``action_noise``).
+    ``MADDPG("MlpPolicy", env_id, **learning_kwargs("maddpg", env_id))`` is the package's default controller there.
+    Its measured returns are in ``docs/RESULTS.md`` ("Multi-agent MuJoCo that learns"). The configs log the learning
+    rates with :class:`~sb3_adama.common.callbacks.LearningRateLogger`: pass it to ``learn(callback=...)``.
+
+    :param algo: ``"maddpg"`` or ``"dop"``
+    :param env_id: ``"sb3_adama/HalfCheetah-2x3-v0"`` or ``"sb3_adama/Ant-4x2-v0"``
+    :param controller: ``"adama"``, the package's default controller (AdaMa steering Adam, l = 2e-3, ``m="auto"``),
+        or ``"fixed"``, Adam at 1e-3 for the critic and for each actor
+    :return: a fresh dict (safe to modify); ``n_timesteps`` (the configs' 3e5) is not a constructor argument and is
+        left out
+    """
+    if algo not in TABLE2_ALGOS:
+        raise ValueError(f"The MaMuJoCo learning configs cover the algorithms {list(TABLE2_ALGOS)}, got {algo!r}.")
+    if env_id not in PAPER_TASKS:
+        raise ValueError(f"The MaMuJoCo learning configs cover the envs {sorted(PAPER_TASKS)}, got {env_id!r}.")
+    if controller not in LEARNING_CONTROLLERS:
+        raise ValueError(f"controller must be one of {LEARNING_CONTROLLERS}, got {controller!r}.")
+    from sb3_adama.experiments.config import CONFIG_DIR, load_entry, split_entry, with_action_noise
+
+    optional_import("yaml", "mujoco", "the MaMuJoCo learning configs (read from zoo_configs/)")
+    kwargs = split_entry(load_entry(CONFIG_DIR / f"{algo}_mujoco.yml", env_id)).model_kwargs
+    del kwargs["policy"]
+    kwargs["lr_controller"] = controller  # the configs key each controller's settings by its alias
+    agents, joints = (int(part) for part in PAPER_TASKS[env_id][1].split("x"))
+    return with_action_noise(kwargs, agents * joints)

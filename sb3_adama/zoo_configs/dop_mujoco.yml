@@ -4,6 +4,7 @@
 #   python -m sb3_adama.zoo train --algo dop --env sb3_adama/HalfCheetah-2x3-v0 --conf-file zoo_configs/dop_mujoco.yml
 #   python -m sb3_adama.experiments run --algo dop --env sb3_adama/HalfCheetah-2x3-v0 \
 #       --conf-file zoo_configs/dop_mujoco.yml --methods adama_adam --controller l=0.002
+#   DOP("MlpPolicy", env_id, **sb3_adama.envs.mamujoco.learning_kwargs("dop", env_id))  # from Python
 #
 # Status: PROPOSED, NOT YET MEASURED for DOP (MADDPG's runs at the same setting: zoo_configs/maddpg_mujoco.yml).
 # HalfCheetah's entry is the setting the issue measured with MADDPG and fixed Adam (3,597 at 8e4 steps, one seed);

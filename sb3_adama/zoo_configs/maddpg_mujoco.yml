@@ -4,6 +4,7 @@
 #   python -m sb3_adama.zoo train --algo maddpg --env sb3_adama/HalfCheetah-2x3-v0 --conf-file zoo_configs/maddpg_mujoco.yml
 #   python -m sb3_adama.experiments run --algo maddpg --env sb3_adama/HalfCheetah-2x3-v0 \
 #       --conf-file zoo_configs/maddpg_mujoco.yml --methods adama_adam --controller l=0.002
+#   MADDPG("MlpPolicy", env_id, **sb3_adama.envs.mamujoco.learning_kwargs("maddpg", env_id))  # from Python
 #
 # Status: measured at 3e5 steps with one seed each so far, more seeds under way. HalfCheetah's entry is the setting
 # the issue measured with fixed Adam (3,597 at 8e4 steps); with the default controller it reached 7,436 at 3e5 (seed
