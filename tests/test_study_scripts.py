@@ -256,6 +256,11 @@ def test_the_td3_check_gives_sb3s_td3_and_maddpg_the_same_settings():
     assert whole.actors[0].mu[0].in_features == sb3.actor.mu[0].in_features == 210
     for name in ("batch_size", "tau", "policy_delay", "target_update_interval", "target_policy_noise"):
         assert getattr(whole, name) == getattr(ours, name), name
+    # The variant with both of SB3's ways: its input, and its critic stepping first (the whole-obs one keeps MADDPG's
+    # order).
+    both = td3_check.make_model("maddpg_td3_sb3_update", env, 0, learning_rate=3e-4, buffer_size=1000)
+    assert both.policy.agent_layout == whole.policy.agent_layout
+    assert type(whole).__name__ == "MADDPG" and type(both).__name__ == "CriticFirstMADDPG"
     env.close()
 
 
@@ -334,8 +339,8 @@ def test_the_td3_checks_learners_take_sb3s_td3_step_but_for_the_order_of_the_cri
             th.manual_seed(model._n_updates)
             model.train(1, 64)
 
-    sb3, first, pairs = _sb3_and_package_from_the_same_weights(td3_check, "maddpg_td3_whole_obs")
-    first.__class__ = td3_check.learner_class("maddpg_td3_critic_first")  # the critic first, as SB3 does
+    # The variant that reads SB3's input and steps the critic first, as SB3 does.
+    sb3, first, pairs = _sb3_and_package_from_the_same_weights(td3_check, "maddpg_td3_sb3_update")
     for _ in range(4):  # two actor updates (policy delay 2), targets after each
         update(sb3, first)
         assert same(pairs)  # to the bit: the critics, the actor and both targets

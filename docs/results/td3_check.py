@@ -36,7 +36,12 @@ METHODS = ("sb3_td3", "maddpg_td3")
 # and the state's 105, identical with one agent), as SB3's TD3 does, instead of 105 each as the layout says.
 # ``maddpg_td3_critic_first``: SB3's order within an update, the critic's step first and the actor's gradient then
 # taken through the stepped critic (MADDPG takes both at the pre-update critic: the paper's Algorithm 1).
-VARIANTS = ("maddpg_td3_whole_obs", "maddpg_td3_critic_first")
+# ``maddpg_td3_sb3_update``: both at once, SB3's TD3 update to the bit (tests/test_study_scripts.py), so that what is
+# left between it and ``sb3_td3`` is the warm-up's noise (SB3 adds it to the uniform actions), the initial weights
+# and the random streams.
+WHOLE_OBS = ("maddpg_td3_whole_obs", "maddpg_td3_sb3_update")
+CRITIC_FIRST = ("maddpg_td3_critic_first", "maddpg_td3_sb3_update")
+VARIANTS = ("maddpg_td3_whole_obs", "maddpg_td3_critic_first", "maddpg_td3_sb3_update")
 
 
 def learner_class(method: str) -> type:
@@ -47,7 +52,7 @@ def learner_class(method: str) -> type:
 
     if method == "sb3_td3":
         return TD3
-    if method != "maddpg_td3_critic_first":
+    if method not in CRITIC_FIRST:
         return MADDPG
 
     class CriticFirstMADDPG(MADDPG):
@@ -93,7 +98,7 @@ def make_model(
             seed=seed, **settings, **TD3_SETTINGS,
         )  # fmt: skip
     policy_kwargs = dict(net_arch=[256, 256], optimizer_class=th.optim.Adam, n_critics=2)
-    if method == "maddpg_td3_whole_obs":
+    if method in WHOLE_OBS:
         whole = [0, env.observation_space.shape[0]]
         layout = dict(agents=["agent_0"], obs_slices=[whole], action_slices=[[0, dims]], critic_obs_slice=whole)
         policy_kwargs["agent_layout"] = layout
@@ -126,8 +131,8 @@ def train(method: str, args: argparse.Namespace, path: pathlib.Path) -> None:
     """
     Train one method, its evaluations into ``path`` when it finishes. With ``--checkpoint-freq``, the model, its
     replay buffer and the evaluations so far are saved every so many steps beside ``path``, and a later call goes on
-    from there (an episode under way is restarted; the generators are not restored, so a resumed run is not
-    bit-identical to an uninterrupted one).
+    from there (an episode under way is restarted, and SB3's TD3 seeds its generators again from its seed on load
+    where the package's MADDPG restores the ones it saved: a resumed run is not bit-identical to an uninterrupted one).
     """
     from stable_baselines3.common.callbacks import BaseCallback
 
