@@ -271,7 +271,7 @@ def test_the_td3_check_table_thins_its_rows_and_gives_the_mean_of_the_last_evalu
     (tmp_path / "maddpg_td3.partial.csv").write_text(header + "0,1,0,0\n10,2,0,1\n")
     td3_check.print_table(tmp_path, list(td3_check.METHODS), every=20, last=5)
     lines = capsys.readouterr().out.splitlines()
-    assert lines[0] == "| steps | sb3_td3 | maddpg_td3 (training) |"
+    assert lines[0] == "| steps | sb3_td3 | maddpg_td3 (unfinished) |"
     assert [line.split(" | ")[0] for line in lines[2:-1]] == ["| 0", "| 20", "| 40", "| 60"]
     # The mean of evaluations 2 to 6 (steps 20 to 60); a method with fewer than 5 evaluations has none.
     assert lines[-1] == "| mean of the last 5 | 4.0 (from 20) |  |"

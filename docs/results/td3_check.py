@@ -216,7 +216,7 @@ def print_table(output: pathlib.Path, methods: list[str], every: int | None = No
     """
     tables = {}
     for method in methods:
-        for name, label in ((f"{method}.csv", method), (f"{method}.partial.csv", f"{method} (training)")):
+        for name, label in ((f"{method}.csv", method), (f"{method}.partial.csv", f"{method} (unfinished)")):
             if (output / name).is_file():
                 with open(output / name, newline="") as file:
                     tables[label] = {int(row["timesteps"]): row for row in csv.DictReader(file)}
