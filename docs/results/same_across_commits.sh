@@ -15,11 +15,9 @@ export OMP_NUM_THREADS=${OMP_NUM_THREADS:-1}
 runs=("maddpg sb3_adama/Ant-4x2-v0 adama_adam" "maddpg sb3_adama/HalfCheetah-2x3-v0 adam_fixed"
       "dop sb3_adama/HalfCheetah-2x3-v0 adama_adam")
 commits=("$1" "$2")
-for side in a b; do
-    commit=${commits[0]}
-    [ "$side" = b ] && commit=${commits[1]}
+for side in 0 1; do
     tree=$work/tree_$side
-    git worktree add --detach -q "$tree" "$commit"
+    git worktree add --detach -q "$tree" "${commits[$side]}"
     for spec in "${runs[@]}"; do
         read -r algo env method <<< "$spec"
         # The worktree's own package: python -m puts the working directory first on the path.
@@ -30,9 +28,9 @@ for side in a b; do
     done
 done
 status=0
-for f in $(cd "$work/out_a" && find . -name evaluations.csv | sort); do
+for f in $(cd "$work/out_0" && find . -name evaluations.csv | sort); do
     # The steps, episodes and returns, not the wall times.
-    if diff <(cut -d, -f1-3 "$work/out_a/$f") <(cut -d, -f1-3 "$work/out_b/$f") > /dev/null; then
+    if diff <(cut -d, -f1-3 "$work/out_0/$f") <(cut -d, -f1-3 "$work/out_1/$f") > /dev/null; then
         echo "same:    ${f#./}"
     else
         echo "differs: ${f#./}"; status=1

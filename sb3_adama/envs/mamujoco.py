@@ -205,13 +205,24 @@ def register_mamujoco_envs() -> None:
 TABLE2_ALGOS = ("maddpg", "dop")
 
 
-@functools.lru_cache(maxsize=None)
-def _zoo_entry(algo: str, env_id: str) -> dict[str, Any]:
-    """A paper task's entry of ``zoo_configs/<algo>.yml`` as constructor arguments (``policy`` left out)."""
-    from sb3_adama.experiments.config import default_config, load_entry, split_entry
+def _check_task(covers: str, algo: str, env_id: str) -> None:
+    """A clear error unless ``algo`` and ``env_id`` are among those the configs cover (``covers``: who says so)."""
+    if algo not in TABLE2_ALGOS:
+        raise ValueError(f"{covers} the algorithms {list(TABLE2_ALGOS)}, got {algo!r}.")
+    if env_id not in PAPER_TASKS:
+        raise ValueError(f"{covers} the envs {sorted(PAPER_TASKS)}, got {env_id!r}.")
 
-    optional_import("yaml", "mujoco", "the paper's Table 2 (read from zoo_configs/)")
-    kwargs = split_entry(load_entry(default_config(algo), env_id)).model_kwargs
+
+@functools.lru_cache(maxsize=None)
+def _zoo_entry(algo: str, env_id: str, config: str = "") -> dict[str, Any]:
+    """
+    A paper task's entry of ``zoo_configs/<algo><config>.yml`` as constructor arguments (``policy`` left out):
+    ``config=""`` the paper's Table 2, ``"_mujoco"`` the learning configs. Cached: callers copy what they change.
+    """
+    from sb3_adama.experiments.config import CONFIG_DIR, load_entry, split_entry
+
+    optional_import("yaml", "mujoco", f"zoo_configs/{algo}{config}.yml")
+    kwargs = split_entry(load_entry(CONFIG_DIR / f"{algo}{config}.yml", env_id)).model_kwargs
     del kwargs["policy"]
     return kwargs
 
@@ -262,10 +273,7 @@ def table2_kwargs(algo: str, env_id: str, optimizer: str = "adama") -> dict[str,
     :param optimizer: ``"adama"``, ``"sgd"`` or ``"rmsprop"``
     :return: a fresh dict (safe to modify)
     """
-    if algo not in TABLE2_ALGOS:
-        raise ValueError(f"Table 2 covers the algorithms {list(TABLE2_ALGOS)}, got {algo!r}.")
-    if env_id not in PAPER_TASKS:
-        raise ValueError(f"Table 2 covers the envs {sorted(PAPER_TASKS)}, got {env_id!r}.")
+    _check_task("Table 2 covers", algo, env_id)
     if optimizer not in OPTIMIZERS:
         raise ValueError(f"optimizer must be one of {OPTIMIZERS}, got {optimizer!r}.")
     kwargs = _table2_entry(algo, env_id)
@@ -300,17 +308,12 @@ def learning_kwargs(algo: str, env_id: str, controller: str = "adama") -> dict[s
     :return: a fresh dict (safe to modify); ``n_timesteps`` (the configs' 3e5) is not a constructor argument and is
         left out
     """
-    if algo not in TABLE2_ALGOS:
-        raise ValueError(f"The MaMuJoCo learning configs cover the algorithms {list(TABLE2_ALGOS)}, got {algo!r}.")
-    if env_id not in PAPER_TASKS:
-        raise ValueError(f"The MaMuJoCo learning configs cover the envs {sorted(PAPER_TASKS)}, got {env_id!r}.")
+    _check_task("The MaMuJoCo learning configs cover", algo, env_id)
     if controller not in LEARNING_CONTROLLERS:
         raise ValueError(f"controller must be one of {LEARNING_CONTROLLERS}, got {controller!r}.")
-    from sb3_adama.experiments.config import CONFIG_DIR, load_entry, split_entry, with_action_noise
+    from sb3_adama.experiments.config import with_action_noise
 
-    optional_import("yaml", "mujoco", "the MaMuJoCo learning configs (read from zoo_configs/)")
-    kwargs = split_entry(load_entry(CONFIG_DIR / f"{algo}_mujoco.yml", env_id)).model_kwargs
-    del kwargs["policy"]
+    kwargs = copy.deepcopy(_zoo_entry(algo, env_id, "_mujoco"))
     kwargs["lr_controller"] = controller  # the configs key each controller's settings by its alias
     agents, joints = (int(part) for part in PAPER_TASKS[env_id][1].split("x"))
     return with_action_noise(kwargs, agents * joints)
