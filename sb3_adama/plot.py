@@ -23,6 +23,7 @@ import itertools
 import json
 import math
 import pathlib
+import struct
 import sys
 from collections import defaultdict
 from collections.abc import Sequence
@@ -170,25 +171,68 @@ def run_folders(input_dir: str | pathlib.Path) -> list[tuple[pathlib.Path, dict[
     return out
 
 
+def _event_records(path: pathlib.Path) -> Any:
+    """
+    The serialized records of one tensorboard event file (TFRecord framing: a little-endian uint64 length, its
+    masked CRC, the data and its CRC). The CRCs are not checked; a record cut short at the end of the file (a run
+    killed while writing) ends the file.
+    """
+    data = path.read_bytes()
+    position = 0
+    while position + 12 <= len(data):
+        (length,) = struct.unpack_from("<Q", data, position)
+        stop = position + 12 + length
+        if stop + 4 > len(data):
+            return
+        yield data[position + 12 : stop]
+        position = stop + 4
+
+
+def _scalar_value(value: Any) -> float | None:
+    """A summary value as a float: a scalar logged by SB3 / torch (``simple_value``) or a 0-d float tensor."""
+    kind = value.WhichOneof("value")
+    if kind == "simple_value":
+        return float(value.simple_value)
+    if kind == "tensor" and (value.tensor.float_val or value.tensor.double_val):
+        return float((list(value.tensor.float_val) or list(value.tensor.double_val))[0])
+    return None
+
+
 def read_scalars(run_dir: str | pathlib.Path, prefixes: Sequence[str]) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """
     The tensorboard scalars whose tags start with one of ``prefixes``, from every event file under ``run_dir``
     (a run folder, or one tensorboard run such as ``tb/MADDPG_1``).
 
+    Each file is read once, in the order the files were started. A run that resumed from a checkpoint wrote a new
+    file that repeats the steps its interrupted process had logged after the checkpoint: for each tag, the values a
+    later file logs from its first step on replace the earlier files' values from that step on, so every step is
+    counted once, with the values of the run that went on.
+
     :return: ``{tag: (env steps, values)}``, sorted by step
     """
-    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+    from tensorboard.compat.proto import event_pb2
 
-    series: dict[str, list[tuple[int, float]]] = defaultdict(list)
-    for events in sorted(pathlib.Path(run_dir).glob("**/events.out.tfevents.*")):
-        accumulator = EventAccumulator(str(events.parent), size_guidance={"scalars": 0})
-        accumulator.Reload()
-        for tag in accumulator.Tags()["scalars"]:
-            if tag.startswith(tuple(prefixes)):
-                series[tag].extend((event.step, event.value) for event in accumulator.Scalars(tag))
+    files = []
+    for events in pathlib.Path(run_dir).glob("**/events.out.tfevents.*"):
+        series: dict[str, list[tuple[int, float]]] = defaultdict(list)
+        started = math.inf
+        for record in _event_records(events):
+            event = event_pb2.Event.FromString(record)
+            started = min(started, event.wall_time)
+            for value in event.summary.value:
+                if value.tag.startswith(tuple(prefixes)):
+                    number = _scalar_value(value)
+                    if number is not None:
+                        series[value.tag].append((event.step, number))
+        files.append((started, str(events), series))
+    merged: dict[str, list[tuple[int, float]]] = defaultdict(list)
+    for _, _, series in sorted(files, key=lambda item: item[:2]):
+        for tag, points in series.items():
+            first = min(step for step, _ in points)
+            merged[tag] = [point for point in merged[tag] if point[0] < first] + points
     out = {}
-    for tag, points in series.items():
-        points.sort()
+    for tag, points in merged.items():
+        points.sort(key=lambda point: point[0])
         out[tag] = (np.array([p[0] for p in points], dtype=float), np.array([p[1] for p in points], dtype=float))
     return out
 

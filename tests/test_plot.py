@@ -120,3 +120,35 @@ def test_until_draws_what_the_runs_logged_up_to_a_common_budget(small_log, tmp_p
     assert drawn["rates"] and all(x.max() <= 200 for x in drawn["rates"] if len(x))
     with pytest.raises(SystemExit):
         main([*argv, "--until", "0"])
+
+
+def test_read_scalars_counts_each_step_once_across_files_and_resumes(tmp_path):
+    """
+    A run resumed from a checkpoint writes a second event file into the same folder that repeats the steps its
+    interrupted process logged after the checkpoint: each step is read once, with the values of the run that went
+    on; a record cut short at the end of a file (a process killed while writing) is left out, not an error.
+    """
+    import time
+
+    from torch.utils.tensorboard import SummaryWriter
+
+    from sb3_adama.plot import read_scalars
+
+    first = SummaryWriter(str(tmp_path / "tb" / "run_1"))
+    for step in range(0, 60, 10):  # the interrupted process got to 50; its checkpoint was at 30
+        first.add_scalar("lr/critic", 1.0 + step, step)
+        first.add_scalar("other/tag", 0.0, step)
+    first.close()
+    time.sleep(1.1)  # tensorboard names files by the second they start
+    second = SummaryWriter(str(tmp_path / "tb" / "run_1"))
+    for step in range(40, 80, 10):
+        second.add_scalar("lr/critic", 100.0 + step, step)
+    second.close()
+    second_file = max((tmp_path / "tb" / "run_1").glob("events.out.tfevents.*"))
+    with second_file.open("ab") as file:  # half a record
+        file.write(b"\x40\x00\x00\x00\x00\x00\x00\x00\x00\x00")
+    scalars = read_scalars(tmp_path, ["lr/"])
+    assert list(scalars) == ["lr/critic"]
+    steps, values = scalars["lr/critic"]
+    assert steps.tolist() == [0, 10, 20, 30, 40, 50, 60, 70]
+    assert values.tolist() == [1, 11, 21, 31, 140, 150, 160, 170]

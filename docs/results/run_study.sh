@@ -330,7 +330,12 @@ collect)
             "${sweep[@]}" > "$TAB/goal_so_far.md"
     fi
     # Issue 16: the MuJoCo setting that learns, and the one-agent TD3 check (SB3's TD3 against the package's).
-    [ -d "$OUT/mujoco_learn" ] && $PY docs/results/eval_table.py "$OUT/mujoco_learn" --every 20000 > "$TAB/mujoco_learn.md"
+    if [ -d "$OUT/mujoco_learn" ]; then
+        $PY docs/results/eval_table.py "$OUT/mujoco_learn" --every 20000 > "$TAB/mujoco_learn.md"
+        # The rates the default held and its critic's contribution against m (finished runs; their tensorboard logs).
+        $PY docs/results/auto_m.py "$OUT/mujoco_learn" --methods adama_adam > "$TAB/mujoco_learn_rates.md"
+        $PY docs/results/contributions.py "$OUT/mujoco_learn" --methods adama_adam > "$TAB/mujoco_learn_contributions.md"
+    fi
     # Figure 9 again: the fig9 stage's runs with mujoco_learn's as they stood at FIG9_STEPS (an error says which
     # run is short of it; a method not finished in both is a blank cell and a missing line).
     if [ -f "$OUT/fig9/summary.csv" ] && [ -f "$OUT/mujoco_learn/summary.csv" ]; then
