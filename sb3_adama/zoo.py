@@ -30,6 +30,7 @@ import ast
 import importlib
 import pathlib
 import sys
+import tempfile
 from typing import Any
 
 from sb3_adama.common.lr_controllers import LR_CONTROLLER_ALIASES, settings_by_alias
@@ -152,16 +153,24 @@ def _resolve_env_argument(args: list[str]) -> list[str]:
     return args
 
 
-def _with_config(args: list[str]) -> list[str]:
+def _with_config(args: list[str], scratch: pathlib.Path) -> list[str]:
     """
     ``train``'s config, checked before rl-zoo runs: without ``--conf-file``, the package's own
     ``zoo_configs/<algo>.yml`` for its algorithms (rl-zoo would look for one of its own and fail); a YAML file that
     is missing, is not YAML, or has neither an entry for ``--env`` nor a ``default`` one, is a ``ValueError`` here,
     not a traceback from rl-zoo. Python configs (a ``.py`` file or a module) are left to rl-zoo.
+
+    Two things rl-zoo would do otherwise, put right: an entry keyed by another of the env's names (``gt:``) is
+    found, as the package's other tools find it (rl-zoo looks up the canonical name only: it gets a copy of the
+    config, in ``scratch``, with that key renamed); and the entry's ``env_kwargs`` also make the evaluation env,
+    as ``--eval-env-kwargs`` (rl-zoo 2.x builds it from the command line's ``--env-kwargs`` only, so that an entry
+    with ``env_kwargs`` trained on one env and was evaluated on another).
     """
     import argparse
 
-    from sb3_adama.experiments.config import ALGORITHMS, default_config, load_entry
+    import yaml
+
+    from sb3_adama.experiments.config import ALGORITHMS, default_config, entry_key, read_entries
 
     parser = argparse.ArgumentParser(add_help=False)
     parser.add_argument("--algo")
@@ -174,19 +183,26 @@ def _with_config(args: list[str]) -> list[str]:
     if known.conf_file is None:
         known.conf_file = str(default_config(known.algo))
         args += ["--conf-file", known.conf_file]
-    # rl-zoo also takes Python configs (a .py file, a module) and falls back to a YAML file's "default" entry.
-    if known.env is not None and known.conf_file.endswith((".yml", ".yaml")):
-        import yaml
-
-        try:
-            load_entry(known.conf_file, known.env)
-        except yaml.YAMLError as error:
-            raise ValueError(f"{known.conf_file} is not valid YAML: {error}") from None
-        except ValueError:
-            path = pathlib.Path(known.conf_file)
-            entries = yaml.safe_load(path.read_text()) if path.is_file() else None
-            if not (isinstance(entries, dict) and "default" in entries):
-                raise
+    if known.env is None:
+        raise ValueError(f"--env is required: the env to train, whose entry of {known.conf_file} gives the settings.")
+    if not known.conf_file.endswith((".yml", ".yaml")):
+        return args  # rl-zoo also takes Python configs (a .py file, a module)
+    entries = read_entries(known.conf_file)
+    key = entry_key(entries, known.env, known.conf_file)
+    if key is None and "default" not in entries:  # rl-zoo falls back to a YAML file's "default" entry
+        raise ValueError(
+            f"{known.conf_file} has no entry for {known.env!r}; its entries are {sorted(map(str, entries))}."
+        )
+    if key is not None and key != known.env:
+        renamed = scratch / pathlib.Path(known.conf_file).name
+        renamed.write_text(yaml.safe_dump({known.env if k == key else k: v for k, v in entries.items()}))
+        index = max(i for i, arg in enumerate(args) if arg in ("-conf", "--conf-file"))
+        args[index + 1] = str(renamed)
+    entry = entries[key if key is not None else "default"]
+    env_kwargs = entry.get("env_kwargs") if isinstance(entry, dict) else None
+    given = any(arg.split("=")[0] in ("--env-kwargs", "--eval-env-kwargs") for arg in args)
+    if isinstance(env_kwargs, dict) and env_kwargs and not given:
+        args += ["--eval-env-kwargs", *(f"{name}:{value!r}" for name, value in env_kwargs.items())]
     return args
 
 
@@ -210,18 +226,19 @@ def main(argv: list[str] | None = None) -> int:
         elif not wants_help and not any(arg in ("-P", "--progress") for arg in rest):
             rest = ["-P", *rest]
     register()
-    if script in ("train", "enjoy"):
-        try:
-            rest = _resolve_env_argument(rest)
-            if script == "train" and not wants_help:
-                rest = _with_config(rest)
-        except ValueError as error:
-            print(f"python -m sb3_adama.zoo {script}: error: {error}", file=sys.stderr)
-            return 2
-    module_name, function = SCRIPTS[script]
-    run = getattr(importlib.import_module(module_name), function)
-    sys.argv = [f"python -m sb3_adama.zoo {script}", *rest]
-    run()
+    with tempfile.TemporaryDirectory(prefix="sb3_adama_zoo_") as scratch:
+        if script in ("train", "enjoy"):
+            try:
+                rest = _resolve_env_argument(rest)
+                if script == "train" and not wants_help:
+                    rest = _with_config(rest, pathlib.Path(scratch))
+            except ValueError as error:
+                print(f"python -m sb3_adama.zoo {script}: error: {error}", file=sys.stderr)
+                return 2
+        module_name, function = SCRIPTS[script]
+        run = getattr(importlib.import_module(module_name), function)
+        sys.argv = [f"python -m sb3_adama.zoo {script}", *rest]
+        run()
     return 0
 
 

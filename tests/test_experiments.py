@@ -169,7 +169,26 @@ def test_bad_input_names_the_fix(tmp_path, capsys):
     with pytest.raises(SystemExit):
         main(["run", "--env", "gt", "--conf-file", str(tmp_path / "missing.yml"), "--output", str(tmp_path)])
     assert "not found" in capsys.readouterr().err
+    broken = tmp_path.parent / f"{tmp_path.name}_broken.yml"
+    broken.write_text("gt: [1\n")
+    with pytest.raises(SystemExit):
+        main(["run", "--env", "gt", "--conf-file", str(broken), "--output", str(tmp_path)])
+    assert "is not valid YAML" in capsys.readouterr().err
     assert os.listdir(tmp_path) == []
+
+
+def test_a_config_entry_is_found_by_any_of_the_envs_names(tmp_path):
+    from sb3_adama.experiments.config import load_entry
+
+    conf = tmp_path / "conf.yml"
+    conf.write_text("gt: {n_timesteps: 100}\nnot an env: {n_timesteps: 1}\nsb3_adama/Clustering-v0: {n_timesteps: 7}\n")
+    assert load_entry(conf, "sb3_adama/GoingTogether-v0") == {"n_timesteps": 100}
+    assert load_entry(conf, "sb3_adama/Clustering-v0") == {"n_timesteps": 7}
+    with pytest.raises(ValueError, match=r"no entry for 'sb3_adama/PredatorPrey-v0'; its entries are \["):
+        load_entry(conf, "sb3_adama/PredatorPrey-v0")
+    conf.write_text("gt:\n  n_timesteps: 100\nGoingTogether-v0:\n  n_timesteps: 5\n")
+    with pytest.raises(ValueError, match=r"several entries for '\S+': \['gt', 'GoingTogether-v0'\]"):
+        load_entry(conf, "sb3_adama/GoingTogether-v0")
 
 
 def test_a_pettingzoo_module_is_an_env_for_the_runner():

@@ -380,8 +380,24 @@ def test_alias_errors() -> None:
         make_lr_controller(AdaMa(), {"m": 3.0}, default_l=0.02)
     with pytest.raises(ValueError, match="adapt_magnitude"):
         make_lr_controller("adaptive_direction", {"adapt_magnitude": True}, default_l=0.02)
-    with pytest.raises(ValueError, match="l must"):
+    with pytest.raises(ValueError, match=r"learning_rate \(the budget l.*must be a finite number > 0, got 0.0"):
         make_lr_controller("adama", None, default_l=0.0)
+    # The budget of "fixed" and "adaptive_direction" is checked as AdaMa's is, under its own name.
+    for alias in ("fixed", "adaptive_direction"):
+        for budget in ("abc", True, 0, -1e-3, np.nan):
+            with pytest.raises(ValueError, match=r"^l must be a finite number > 0"):
+                make_lr_controller(alias, {"l": budget}, default_l=0.02)
+    # Both rates given: "fixed" needs no budget.
+    assert make_lr_controller("fixed", {"critic_lr": 1e-3, "actor_lr_norm": 2e-3}, default_l=0.02).critic_lr == 1e-3
+
+
+@pytest.mark.parametrize("switch", ["adapt_direction", "adapt_magnitude"])
+@pytest.mark.parametrize("value", ["false", "False", "yes", 0, 1, None])
+def test_the_switches_take_only_true_or_false(switch: str, value) -> None:
+    # bool("false") is True: a string (from a command line or a config) would silently switch the ablation off.
+    with pytest.raises(ValueError, match=f"{switch} must be True or False, got {value!r}"):
+        AdaMa(**{switch: value})
+    assert getattr(AdaMa(**{switch: np.bool_(True)}), switch) is True
 
 
 # --- no rate ever negative, NaN or infinite -------------------------------------------------------------------

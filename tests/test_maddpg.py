@@ -338,3 +338,14 @@ def test_a_critic_that_diverges_is_said_once():
         model.learn(200)
     assert sum("diverged" in str(w.message) for w in caught) == 1
     assert np.isfinite(model.lr_controller.critic_lr)
+
+
+def test_action_noise_sized_for_another_env_is_refused_at_construction():
+    from stable_baselines3.common.noise import NormalActionNoise
+
+    env = make_toy_env(n_agents=2)  # a joint action of 4
+    with pytest.raises(ValueError, match=r"has 8 entries, the env's joint action 4.*np.zeros\(4\)"):
+        MADDPG("MlpPolicy", env, action_noise=NormalActionNoise(np.zeros(8), 0.1 * np.ones(8)), **FAST)
+    for size in (1, 4):  # one value for every entry, or one per entry
+        noise = NormalActionNoise(np.zeros(size), 0.1 * np.ones(size))
+        MADDPG("MlpPolicy", make_toy_env(n_agents=2), action_noise=noise, **FAST).learn(150)

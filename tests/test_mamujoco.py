@@ -254,7 +254,7 @@ def test_learning_kwargs_hand_out_copies_and_refuse_what_they_do_not_cover():
     np.testing.assert_allclose(second["action_noise"]._sigma, 0.1)
     with pytest.raises(ValueError, match="algorithms \\['maddpg', 'dop'\\], got 'td3'"):
         learning_kwargs("td3", ANT)
-    with pytest.raises(ValueError, match="cover the envs"):
+    with pytest.raises(ValueError, match="cover the envs.*scenario='Hopper'.*learning_kwargs\\('maddpg', 'sb3_"):
         learning_kwargs("maddpg", "sb3_adama/MaMuJoCo-v0")
     with pytest.raises(ValueError, match="controller must be one of \\('adama', 'fixed'\\), got 'adam'"):
         learning_kwargs("maddpg", ANT, "adam")
@@ -265,6 +265,8 @@ def test_errors_name_the_fix():
         make_mamujoco_env("Cheetah", "2x3")
     with pytest.raises(ValueError, match="no agent configuration '5x5' for HalfCheetah"):
         make_mamujoco_env("HalfCheetah", "5x5")
+    with pytest.raises(ValueError, match=r"splits InvertedPendulum among no agents.*'InvertedPendulum', None"):
+        make_mamujoco_env("InvertedPendulum", "1x1")
     with pytest.raises(ValueError, match="max_episode_steps must be an integer >= 1"):
         make_mamujoco_env("HalfCheetah", "2x3", max_episode_steps=0)
     with pytest.raises(ValueError, match="max_episode_steps <= 1000"):

@@ -176,6 +176,39 @@ def test_the_algorithms_take_a_parallel_env_and_any_name_as_sb3_takes_a_gymnasiu
     assert isinstance(loaded.env.envs[0].unwrapped, JointActionWrapper)
 
 
+@pytest.mark.parametrize("algo", ["MADDPG", "DOP"])
+def test_set_env_and_load_refuse_an_env_whose_agents_are_laid_out_otherwise(tmp_path, algo):
+    """
+    SB3 compares the joint spaces only: agents of swapped sizes (the same joint sizes) would pass, and each actor
+    would read another agent's entries. Refused with the difference named, and the model keeps its env.
+    """
+    import sb3_adama
+
+    cls = getattr(sb3_adama, algo)
+    small = dict(learning_starts=20, batch_size=16, buffer_size=500, seed=0)
+    model = cls("MlpPolicy", ToyTeamEnv(n_agents=2, obs_sizes=[3, 5]), **small)
+    model.learn(30)
+    model.save(tmp_path / "model")
+    own_env = model.get_env()
+    swapped = ToyTeamEnv(n_agents=2, obs_sizes=[5, 3])
+    with pytest.raises(ValueError, match=r"observation slices \[\[0, 3\], \[3, 8\]\] \(the model's\) against "
+                                         r"\[\[0, 5\], \[5, 8\]\] \(the env's\).*same agents"):
+        model.set_env(swapped)
+    assert model.get_env() is own_env
+    with pytest.raises(ValueError, match=r"observation slices.*the env's"):
+        cls.load(tmp_path / "model", env=swapped)
+    # Other sizes altogether: SB3's space check, with what it means here.
+    with pytest.raises(ValueError, match="spaces do not match.*not laid out as the model's"):
+        cls.load(tmp_path / "model", env=ToyTeamEnv(n_agents=3))
+    # The same layout is taken, by set_env and by load, and a layout the user gave is theirs to pair with an env.
+    model.set_env(ToyTeamEnv(n_agents=2, obs_sizes=[3, 5]))
+    cls.load(tmp_path / "model", env=ToyTeamEnv(n_agents=2, obs_sizes=[3, 5])).learn(30)
+    layout = model.policy.agent_layout
+    own = dict(agent_layout=layout)
+    custom = cls("MlpPolicy", ToyTeamEnv(n_agents=2, obs_sizes=[3, 5]), policy_kwargs=own, **small)
+    custom.set_env(swapped)
+
+
 def test_an_aec_env_is_refused_with_what_to_do():
     from pettingzoo.utils.conversions import parallel_to_aec
 

@@ -50,6 +50,9 @@ def test_train_on_a_pettingzoo_module_or_registry_id(name, tmp_path):
 def test_bad_arguments():
     parsed = parse_key_values(["m=50", "order='lookahead'", "name=word"])
     assert parsed == {"m": 50, "order": "lookahead", "name": "word"}
+    # YAML's words for booleans and null, as a shell user writes them.
+    parsed = parse_key_values(["adapt_direction=false", "a=True", "b=TRUE", "c=null", "d=None", "e=falsey"])
+    assert parsed == {"adapt_direction": False, "a": True, "b": True, "c": None, "d": None, "e": "falsey"}
     with pytest.raises(ValueError, match="key=value"):
         parse_key_values(["m"])
 

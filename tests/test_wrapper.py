@@ -116,12 +116,13 @@ def test_error_for_something_else():
 
 @pytest.mark.parametrize("kind", ["discrete", "multidiscrete"])
 def test_error_for_discrete_actions(kind):
-    with pytest.raises(ValueError, match="continuous Box actions"):
+    with pytest.raises(ValueError, match="continuous Box actions. Use the env's continuous variant"):
         JointActionWrapper(ToyTeamEnv(action_space_kind=kind))
 
 
 def test_error_for_non_box_observations():
-    with pytest.raises(ValueError, match="Box observations"):
+    # The fix for an observation is a flattening wrapper (the continuous variant is about actions).
+    with pytest.raises(ValueError, match="Box observations. To flatten it.*BaseParallelWrapper.*flatten_space"):
         JointActionWrapper(ToyTeamEnv(obs_space_kind="dict"))
 
 

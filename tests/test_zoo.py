@@ -19,6 +19,7 @@ from sb3_adama.common.lr_controllers import LR_CONTROLLER_ALIASES, make_lr_contr
 from sb3_adama.zoo import convert_lr_controller_params, main, sample_lr_controller_params
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
+GT = "sb3_adama/GoingTogether-v0"
 CONFIGS = {"maddpg": ROOT / "zoo_configs" / "maddpg.yml", "dop": ROOT / "zoo_configs" / "dop.yml"}
 ENTRIES = [(algo, env_id) for algo, path in CONFIGS.items() for env_id in yaml.safe_load(path.read_text())]
 
@@ -187,9 +188,11 @@ def test_train_defaults_to_the_packages_config_and_checks_it_before_rl_zoo_runs(
     from sb3_adama.experiments.config import default_config
     from sb3_adama.zoo import _with_config
 
-    args = _with_config(["--algo", "maddpg", "--env", "sb3_adama/GoingTogether-v0"])
-    assert args[-2:] == ["--conf-file", str(default_config("maddpg"))]
-    assert _with_config(["--algo", "td3", "--env", "Pendulum-v1"]) == ["--algo", "td3", "--env", "Pendulum-v1"]
+    args = _with_config(["--algo", "maddpg", "--env", "sb3_adama/GoingTogether-v0"], tmp_path)
+    assert args[args.index("--conf-file") + 1] == str(default_config("maddpg"))
+    assert args[-2:] == ["--eval-env-kwargs", "horizon:10"]  # the entry's env_kwargs
+    td3 = ["--algo", "td3", "--env", "Pendulum-v1"]
+    assert _with_config(td3, tmp_path) == td3
     # A config without the env's entry (dop.yml holds the paper's MuJoCo tasks) and a missing file: one line, rc 2.
     assert main(["train", "--algo", "dop", "--env", "sb3_adama/GoingTogether-v0", "-f", str(tmp_path)]) == 2
     assert "has no entry for 'sb3_adama/GoingTogether-v0'" in capsys.readouterr().err
@@ -199,9 +202,43 @@ def test_train_defaults_to_the_packages_config_and_checks_it_before_rl_zoo_runs(
     assert os.listdir(tmp_path) == []
     # What rl-zoo itself accepts stays accepted: a "default" entry, a Python config (rl-zoo reads those).
     (tmp_path / "default.yml").write_text("default:\n  n_timesteps: 100\n")
-    assert _with_config(["--algo", "maddpg", "--env", "gt", "--conf-file", str(tmp_path / "default.yml")])
+    assert _with_config(["--algo", "maddpg", "--env", "gt", "--conf-file", str(tmp_path / "default.yml")], tmp_path)
     python_config = ["--algo", "maddpg", "--env", "gt", "--conf-file", "mypackage.hyperparams"]
-    assert _with_config(python_config) == python_config
+    assert _with_config(python_config, tmp_path) == python_config
     (tmp_path / "broken.yml").write_text("a: [1\n")
     with pytest.raises(ValueError, match="not valid YAML"):
-        _with_config(["--algo", "maddpg", "--env", "gt", "--conf-file", str(tmp_path / "broken.yml")])
+        _with_config(["--algo", "maddpg", "--env", "gt", "--conf-file", str(tmp_path / "broken.yml")], tmp_path)
+    with pytest.raises(ValueError, match="--env is required"):
+        _with_config(["--algo", "maddpg"], tmp_path)
+
+
+def test_train_finds_an_entry_by_another_name_and_evaluates_on_the_entrys_env_kwargs(tmp_path):
+    """
+    rl-zoo looks up the canonical name only, and builds its evaluation env from the command line's --env-kwargs
+    only: an entry keyed `gt:` is found (as the package's other tools find it), and its env_kwargs make the
+    evaluation env too (evaluated on 5-step episodes, as trained, not on the scenario's default 10).
+    """
+    from sb3_adama.zoo import _with_config
+
+    entry = {"n_timesteps": 200, "policy": "MlpPolicy", "env_kwargs": {"horizon": 5}, "learning_starts": 50,
+             "batch_size": 16, "lr_controller": "fixed"}  # fmt: skip
+    (tmp_path / "short.yml").write_text(yaml.safe_dump({"gt": entry}))
+    scratch = tmp_path / "scratch"
+    scratch.mkdir()
+    args = _with_config(["--algo", "maddpg", "--env", GT, "--conf-file", str(tmp_path / "short.yml")], scratch)
+    assert args[-2:] == ["--eval-env-kwargs", "horizon:5"]
+    assert yaml.safe_load((scratch / "short.yml").read_text()) == {GT: entry}
+    assert args[args.index("--conf-file") + 1] == str(scratch / "short.yml")
+    # The command line's env kwargs stay rl-zoo's to apply (it applies them to both envs).
+    given = ["--algo", "maddpg", "--env", GT, "--conf-file", str(tmp_path / "short.yml"), "--env-kwargs", "horizon:3"]
+    assert "--eval-env-kwargs" not in _with_config(given, scratch)
+    (tmp_path / "twice.yml").write_text(yaml.safe_dump({"gt": entry, "going_together": entry}))
+    with pytest.raises(ValueError, match="several entries for 'sb3_adama/GoingTogether-v0'"):
+        _with_config(["--algo", "maddpg", "--env", GT, "--conf-file", str(tmp_path / "twice.yml")], scratch)
+
+    run_cli(
+        "train", "--algo", "maddpg", "--env", "gt", "--conf-file", str(tmp_path / "short.yml"), "--eval-freq", "100",
+        "--eval-episodes", "2", "-f", "logs", "--seed", "0", "--no-progress", cwd=tmp_path,
+    )  # fmt: skip
+    evaluations = np.load(tmp_path / "logs" / "maddpg" / "sb3_adama-GoingTogether-v0_1" / "evaluations.npz")
+    assert evaluations["ep_lengths"].tolist() == [[5, 5], [5, 5]]

@@ -313,6 +313,10 @@ class AdaMa(LRController):
             raise ValueError(f"direction must be one of {DIRECTIONS}, got {direction!r}.")
         if not is_integer(auto_m_updates) or auto_m_updates < 1:
             raise ValueError(f"auto_m_updates must be an integer >= 1, got {auto_m_updates!r}.")
+        for name, value in (("adapt_direction", adapt_direction), ("adapt_magnitude", adapt_magnitude)):
+            if not isinstance(value, (bool, np.bool_)):
+                raise ValueError(f"{name} must be True or False, got {value!r}.")
+        adapt_direction, adapt_magnitude = bool(adapt_direction), bool(adapt_magnitude)
         if not adapt_direction and not adapt_magnitude:
             raise ValueError(
                 "AdaMa with adapt_direction=False and adapt_magnitude=False adapts nothing: use "
@@ -337,8 +341,8 @@ class AdaMa(LRController):
         self.epsilon = float(epsilon)
         self.order = order
         self.direction = direction
-        self.adapt_direction = bool(adapt_direction)
-        self.adapt_magnitude = bool(adapt_magnitude)
+        self.adapt_direction = adapt_direction
+        self.adapt_magnitude = adapt_magnitude
         self.auto_m_updates = int(auto_m_updates)
         self.critic_lr = self.l / 2 if adapt_magnitude else self.fixed_critic_lr
         # m="auto" only matters where m does, in eq. (2).
@@ -527,6 +531,13 @@ def settings_for(lr_controller_kwargs: dict[str, Any] | None, alias: str, owner:
     return dict(lr_controller_kwargs or {})
 
 
+def _budget(given: Any, default_l: Any) -> float:
+    """The budget ``l`` of a config: its own ``l``, or else the algorithm's ``learning_rate`` (named so in errors)."""
+    if given is None:
+        return _positive_float("learning_rate (the budget l, as lr_controller_kwargs give no l)", default_l)
+    return _positive_float("l", given)
+
+
 def make_lr_controller(
     lr_controller: str | LRController,
     lr_controller_kwargs: dict[str, Any] | None,
@@ -567,12 +578,14 @@ def make_lr_controller(
     kwargs = settings_for(kwargs, name, owner=name)
 
     if name == "fixed":
-        half = kwargs.pop("l", default_l) / 2
-        kwargs.setdefault("critic_lr", half)
-        kwargs.setdefault("actor_lr_norm", half)
+        budget = kwargs.pop("l", None)
+        if budget is not None or "critic_lr" not in kwargs or "actor_lr_norm" not in kwargs:
+            half = _budget(budget, default_l) / 2
+            kwargs.setdefault("critic_lr", half)
+            kwargs.setdefault("actor_lr_norm", half)
         return FixedLR(**kwargs)
 
-    kwargs.setdefault("l", default_l)
+    kwargs["l"] = _budget(kwargs.get("l"), default_l)
     switches = {"adama": {}, "adaptive_direction": {"adapt_magnitude": False}}.get(name, {"adapt_direction": False})
     for key, value in switches.items():
         if kwargs.get(key, value) != value:

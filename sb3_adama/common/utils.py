@@ -51,12 +51,20 @@ def is_plain_sgd(optimizer: th.optim.Optimizer, group: dict[str, Any] | None = N
 
 
 def parse_key_values(pairs: list[str] | None) -> dict[str, Any]:
-    """``["m=50", "order='lookahead'"]`` -> ``{"m": 50, "order": "lookahead"}`` (values read as Python literals)."""
+    """
+    ``["m=50", "order='lookahead'", "adapt_direction=false"]`` -> ``{"m": 50, "order": "lookahead",
+    "adapt_direction": False}``: values read as Python literals; ``true``/``false``/``none``/``null`` in any case as
+    YAML reads them (True, False, None); any other bare word is a string.
+    """
+    words = {"true": True, "false": False, "none": None, "null": None}
     out: dict[str, Any] = {}
     for pair in pairs or []:
         key, sep, value = pair.partition("=")
         if not sep or not key:
             raise ValueError(f"Expected key=value, got {pair!r}.")
+        if value.strip().lower() in words:
+            out[key] = words[value.strip().lower()]
+            continue
         try:
             out[key] = ast.literal_eval(value)
         except (ValueError, SyntaxError):

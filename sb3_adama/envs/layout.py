@@ -92,3 +92,24 @@ def uncovered(slices: Sequence[Sequence[int]], size: int) -> list[list[int]]:
 def unread_entries(layout: AgentLayout, obs_size: int) -> list[list[int]]:
     """The runs of a joint observation of ``obs_size`` entries that neither an actor nor the critic reads."""
     return uncovered([*layout["obs_slices"], layout["critic_obs_slice"]], obs_size)
+
+
+_LAYOUT_PARTS = (
+    ("agents", "agents"),
+    ("obs_slices", "observation slices"),
+    ("action_slices", "action slices"),
+    ("critic_obs_slice", "critic's observation slice"),
+    ("action_shapes", "action shapes"),
+)
+
+
+def layout_difference(expected: AgentLayout, found: AgentLayout) -> str | None:
+    """What differs between two layouts, in words (the first part that does), or ``None`` when they agree."""
+
+    def plain(value: Any) -> Any:  # tuples and lists alike, as a saved layout comes back with lists
+        return [plain(item) for item in value] if isinstance(value, (list, tuple)) else value
+
+    for key, name in _LAYOUT_PARTS:
+        if plain(expected.get(key)) != plain(found.get(key)):
+            return f"{name} {expected.get(key)} (the model's) against {found.get(key)} (the env's)"
+    return None

@@ -119,6 +119,12 @@ def make_mamujoco_env(
                 "tendon Jacobian `data.ten_J` as a dense matrix (in its observation and at every reset), which this "
                 "mujoco stores sparse. Use another scenario, or a mujoco release that stores `ten_J` dense."
             ) from error
+        if str(error).startswith("UNKNOWN label environment"):
+            raise ValueError(
+                f"MaMuJoCo splits {scenario} among no agents (it lists no agent configuration for it, not even "
+                f"{agent_conf!r}): make_mamujoco_env({scenario!r}, None) builds it with one agent that moves the "
+                "whole robot, or pick a robot with several joints to split ('Hopper' '3x1', 'Walker2d' '2x3', ...)."
+            ) from error
         if str(error).startswith("UNKNOWN partitioning config"):
             raise ValueError(
                 f"MaMuJoCo has no agent configuration {agent_conf!r} for {scenario}: use one it lists (for example "
@@ -210,7 +216,13 @@ def _check_task(covers: str, algo: str, env_id: str) -> None:
     if algo not in TABLE2_ALGOS:
         raise ValueError(f"{covers} the algorithms {list(TABLE2_ALGOS)}, got {algo!r}.")
     if env_id not in PAPER_TASKS:
-        raise ValueError(f"{covers} the envs {sorted(PAPER_TASKS)}, got {env_id!r}.")
+        raise ValueError(
+            f"{covers} the envs {sorted(PAPER_TASKS)}, got {env_id!r}. They were measured there only; to try them on "
+            f"another robot, pass a paper task's settings to the env of your robot (Ant's hold Gaussian action noise "
+            f"sized for Ant's 8 joints: rebuild it for yours), for example: "
+            f"MADDPG('MlpPolicy', gym.make({GENERIC_ID!r}, scenario='Hopper', agent_conf='3x1'), "
+            f"**learning_kwargs('maddpg', 'sb3_adama/HalfCheetah-2x3-v0'))."
+        )
 
 
 @functools.lru_cache(maxsize=None)

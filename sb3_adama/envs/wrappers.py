@@ -15,15 +15,23 @@ _REWARD_MODES = ("mean", "sum")
 
 def _flat_box(space: spaces.Space, what: str, agent: str) -> spaces.Box:
     """Check that ``space`` is a ``Box`` and return it flattened to one dimension."""
+    # What to do about it: an env's own continuous variant for actions; a wrapper that flattens for observations.
+    own_wrapper = (
+        f"wrap the parallel env in a wrapper of your own (pettingzoo.utils.BaseParallelWrapper) whose {what} space "
+        f"is gymnasium.spaces.flatten_space(space) and whose {what}s go through gymnasium.spaces.flatten"
+    )
     if isinstance(space, (spaces.Discrete, spaces.MultiDiscrete, spaces.MultiBinary)):
+        fix = "Use the env's continuous variant (mpe2: `continuous_actions=True`)." if what == "action" else (
+            f"To feed it one-hot encoded, {own_wrapper}."
+        )
         raise ValueError(
             f"Agent {agent!r} has a {type(space).__name__} {what} space; JointActionWrapper (MADDPG, DOP) needs "
-            f"continuous Box {what}s. Use the env's continuous variant (mpe2: `continuous_actions=True`)."
+            f"continuous Box {what}s. {fix}"
         )
     if not isinstance(space, spaces.Box):
         raise ValueError(
             f"Agent {agent!r} has a {type(space).__name__} {what} space; JointActionWrapper needs Box {what}s. "
-            f"Flatten it first (for example with a PettingZoo wrapper that maps it to a Box)."
+            f"To flatten it to one, {own_wrapper}."
         )
     return spaces.Box(
         low=space.low.reshape(-1).astype(np.float32),
@@ -177,7 +185,7 @@ class JointActionWrapper(gym.Env):
                 own = np.ravel(observations[agent])
                 if own.shape[0] != stop - start:
                     raise ValueError(
-                        f"Agent {agent!r}'s observation has {own.shape[0]} values, but its observation space "
+                        f"The observation of agent {agent!r} has {own.shape[0]} values, but its observation space "
                         f"{self.parallel_env.observation_space(agent)} has {stop - start}: the env returned an "
                         "observation that does not fit the space it declares."
                     )

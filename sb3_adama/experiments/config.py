@@ -63,20 +63,69 @@ def default_config(algo: str) -> pathlib.Path:
     return CONFIG_DIR / f"{algo}.yml"
 
 
-def load_entry(conf_file: str | pathlib.Path, env_id: str) -> dict[str, Any]:
+def read_entries(conf_file: str | pathlib.Path) -> dict[Any, Any]:
     """
     :param conf_file: an rl-zoo YAML config
-    :param env_id: its top-level key
-    :return: a copy of the entry, as the YAML has it
+    :return: its entries, as the YAML has them
+    :raises ValueError: a file that is missing, is not YAML, or does not hold a mapping of entries
     """
     path = pathlib.Path(conf_file)
     if not path.is_file():
         raise ValueError(f"Config file {str(path)!r} not found: pass --conf-file with an rl-zoo YAML config.")
-    entries = _require_yaml().safe_load(path.read_text())
-    if not isinstance(entries, dict) or env_id not in entries:
-        known = sorted(entries) if isinstance(entries, dict) else []
-        raise ValueError(f"{path} has no entry for {env_id!r}; its entries are {known}.")
-    return copy.deepcopy(entries[env_id])
+    yaml = _require_yaml()
+    try:
+        entries = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as error:
+        raise ValueError(f"{path} is not valid YAML: {error}") from None
+    if not isinstance(entries, dict):
+        raise ValueError(f"{path} holds no entries (a mapping from env names to settings, as rl-zoo's configs do).")
+    return entries
+
+
+def entry_key(entries: dict[Any, Any], env_id: str, conf_file: str | pathlib.Path = "the config") -> str | None:
+    """
+    The key of ``env_id``'s entry: ``env_id`` itself, or else the one key that names the same env by another of
+    the names :func:`resolve_env_id` takes (``gt`` for ``sb3_adama/GoingTogether-v0``); ``None`` when there is none.
+
+    :raises ValueError: several keys name that env
+    """
+    if env_id in entries:
+        return env_id
+    matches = []
+    for key in entries:
+        if not isinstance(key, str) or key == "default":
+            continue
+        try:
+            resolved = resolve_env_id(key)
+        except Exception:  # not an env name of any form (rl-zoo's configs may hold others): not this entry
+            continue
+        if resolved == env_id:
+            matches.append(key)
+    if len(matches) > 1:
+        raise ValueError(f"{conf_file} has several entries for {env_id!r}: {matches}. Keep one of them.")
+    return matches[0] if matches else None
+
+
+def find_entry(conf_file: str | pathlib.Path, env_id: str) -> tuple[str, dict[str, Any]]:
+    """
+    :param conf_file: an rl-zoo YAML config
+    :param env_id: an env's canonical name (:func:`resolve_env_id`)
+    :return: the key of its entry (see :func:`entry_key`) and a copy of the entry, as the YAML has it
+    """
+    entries = read_entries(conf_file)
+    key = entry_key(entries, env_id, conf_file)
+    if key is None:
+        raise ValueError(f"{conf_file} has no entry for {env_id!r}; its entries are {sorted(map(str, entries))}.")
+    return key, copy.deepcopy(entries[key])
+
+
+def load_entry(conf_file: str | pathlib.Path, env_id: str) -> dict[str, Any]:
+    """
+    :param conf_file: an rl-zoo YAML config
+    :param env_id: its top-level key, or an env's canonical name whose entry is keyed by another of its names
+    :return: a copy of the entry, as the YAML has it
+    """
+    return find_entry(conf_file, env_id)[1]
 
 
 @dataclasses.dataclass
@@ -206,7 +255,7 @@ def check_fixed_rates_writable(conf_file: str | pathlib.Path, env_id: str) -> No
 
 def _with_fixed_rates(path: pathlib.Path, env_id: str, critic_lr: float, actor_lr_norm: float, note: str) -> str:
     """The text of ``path`` with the entry's fixed pair replaced (see :func:`write_fixed_rates`)."""
-    entry = load_entry(path, env_id)  # the entry exists
+    env_id, entry = find_entry(path, env_id)  # the entry exists; its key as written
     text = path.read_text()
     lines = text.splitlines(keepends=True)
     key = rf"^['\"]?{re.escape(env_id)}['\"]?\s*:"

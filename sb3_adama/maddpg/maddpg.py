@@ -25,7 +25,7 @@ from sb3_adama.common.callbacks import controller_values
 from sb3_adama.common.lr_controllers import LRController, make_lr_controller
 from sb3_adama.common.optim_directions import update_direction, update_directions
 from sb3_adama.common.utils import is_integer, is_plain_sgd
-from sb3_adama.envs.layout import single_agent_layout, unread_entries
+from sb3_adama.envs.layout import layout_difference, single_agent_layout, unread_entries
 from sb3_adama.envs.registry import as_gymnasium_env
 from sb3_adama.maddpg.policies import MADDPGPolicy, MlpPolicy, q_values
 
@@ -279,6 +279,15 @@ class MADDPG(OffPolicyAlgorithm):
         return OffPolicyAlgorithm._wrap_env(maybe_make_env(as_gymnasium_env(env), verbose), verbose, monitor_wrapper)
 
     def _setup_model(self) -> None:
+        # SB3 adds the noise to the joint action as is: one sized for another env fails only at the first noisy step.
+        noise_mean = getattr(self.action_noise, "_mu", None)
+        n_actions = self.action_space.shape[0]
+        if noise_mean is not None and np.ndim(noise_mean) > 0 and np.shape(noise_mean)[-1] not in (1, n_actions):
+            raise ValueError(
+                f"action_noise {self.action_noise} has {np.shape(noise_mean)[-1]} entries, the env's joint action "
+                f"{n_actions}: build it for this env, for example NormalActionNoise(np.zeros({n_actions}), "
+                f"0.1 * np.ones({n_actions}))."
+            )
         saved_random_state = self.__dict__.pop("_saved_random_state", None)
         seed = self.seed
         if saved_random_state is not None:
@@ -298,6 +307,10 @@ class MADDPG(OffPolicyAlgorithm):
                     "env, inside JointActionWrapper."
                 )
             self.policy_kwargs["agent_layout"] = layout
+            self._layout_from_env = True
+        else:
+            # Given by the user (a layout of their own, checked against no env) or restored by load (its flag too).
+            self.__dict__.setdefault("_layout_from_env", False)
         self._rng = np.random.default_rng(self.seed)
         super()._setup_model()
         self.seed = seed
@@ -319,13 +332,50 @@ class MADDPG(OffPolicyAlgorithm):
             )
         self._apply_learning_rates()
 
-    def _agent_layout_from_env(self) -> dict[str, Any]:
-        if self.env is not None:
+    def _agent_layout_from_env(self, env: VecEnv | None = None) -> dict[str, Any]:
+        env = self.env if env is None else env
+        if env is not None:
             try:
-                return self.env.get_attr("agent_layout")[0]
+                return env.get_attr("agent_layout")[0]
             except AttributeError:
                 pass
         return single_agent_layout(self.observation_space.shape[0], self.action_space.shape[0])
+
+    def _check_env_layout(self, env: VecEnv) -> None:
+        """
+        A model built from an env's agent layout trains and acts only on envs of that layout: the same agents with
+        the same observation and action sizes in the same order. SB3's own check compares the joint spaces only, so
+        agents of swapped sizes (or other names) would pass it and each actor would read another agent's entries.
+        """
+        if not self._layout_from_env:
+            return
+        difference = layout_difference(self.policy.agent_layout, self._agent_layout_from_env(env))
+        if difference is not None:
+            raise ValueError(
+                f"The env's agents are laid out otherwise than the model's: {difference}. The model's actors and "
+                "critic read the joint observation and action by the layout it was built for: give it an env with "
+                "the same agents, observation and action sizes, in the same order, or train a new model on this env."
+            )
+
+    def set_env(self, env: GymEnv, force_reset: bool = True) -> None:
+        env = self._wrap_env(env, self.verbose)
+        self._check_env_layout(env)
+        super().set_env(env, force_reset=force_reset)
+
+    @classmethod
+    def load(cls, path, env: GymEnv | None = None, *args: Any, **kwargs: Any):  # type: ignore[override]
+        try:
+            model = super().load(path, env, *args, **kwargs)
+        except ValueError as error:
+            if env is None or "spaces do not match" not in str(error):
+                raise
+            raise ValueError(
+                f"{error}: the env given to load is not laid out as the model's was (its agents' observation or "
+                "action sizes differ). Give load the env the model was trained on, or one with the same agents."
+            ) from error
+        if env is not None:
+            model._check_env_layout(model.env)
+        return model
 
     def set_random_seed(self, seed: int | None = None) -> None:
         super().set_random_seed(seed)
@@ -408,7 +458,7 @@ class MADDPG(OffPolicyAlgorithm):
             own = np.asarray(observation[agent], dtype=np.float32).reshape(-1)
             if own.size != stop - start:
                 raise ValueError(
-                    f"Agent {agent!r}'s observation has {own.size} values, the model's actor for it reads "
+                    f"The observation of agent {agent!r} has {own.size} values, the model's actor for it reads "
                     f"{stop - start} (one unbatched observation per agent)."
                 )
             joint[start:stop] = own
