@@ -349,3 +349,22 @@ def test_action_noise_sized_for_another_env_is_refused_at_construction():
     for size in (1, 4):  # one value for every entry, or one per entry
         noise = NormalActionNoise(np.zeros(size), 0.1 * np.ones(size))
         MADDPG("MlpPolicy", make_toy_env(n_agents=2), action_noise=noise, **FAST).learn(150)
+
+
+@pytest.mark.parametrize(
+    ("net_arch", "name"),
+    [("big", "net_arch"), ([0], "net_arch"), ([64, "a"], "net_arch"), ([64.0], "net_arch"),
+     (dict(pi="x", qf=[8]), r"net_arch\['pi'\]"), (dict(pi=[8], qf=[True]), r"net_arch\['qf'\]")],
+)  # fmt: skip
+def test_bad_net_arch_is_refused_with_its_form(net_arch, name):
+    with pytest.raises(ValueError, match=rf"{name} must be a list of hidden layer sizes.*\[256, 256\]"):
+        MADDPG("MlpPolicy", make_toy_env(), policy_kwargs=dict(net_arch=net_arch), **FAST)
+
+
+def test_net_arch_forms_build_those_layers():
+    for net_arch, actor, critic in (([], [], []), ((16, 8), [16, 8], [16, 8]), (dict(pi=[4], qf=[6, 6]), [4], [6, 6])):
+        model = MADDPG("MlpPolicy", make_toy_env(), policy_kwargs=dict(net_arch=net_arch), **FAST)
+        hidden = [layer.out_features for layer in model.actors[0].modules() if isinstance(layer, th.nn.Linear)][:-1]
+        assert hidden == actor
+        critic_layers = [m for m in model.critic.modules() if isinstance(m, th.nn.Linear)]
+        assert [layer.out_features for layer in critic_layers][:-1] == critic

@@ -24,8 +24,21 @@ def _split_net_arch(net_arch: list[int] | dict[str, list[int]] | None) -> tuple[
     if isinstance(net_arch, dict):
         if set(net_arch) - {"pi", "qf"} or not {"pi", "qf"} <= set(net_arch):
             raise ValueError(f"net_arch as a dict needs exactly the keys 'pi' and 'qf', got {sorted(net_arch)}.")
-        return list(net_arch["pi"]), list(net_arch["qf"])
-    return list(net_arch), list(net_arch)
+        return _layer_sizes(net_arch["pi"], "net_arch['pi']"), _layer_sizes(net_arch["qf"], "net_arch['qf']")
+    sizes = _layer_sizes(net_arch, "net_arch")
+    return sizes, list(sizes)
+
+
+def _layer_sizes(sizes: Any, name: str) -> list[int]:
+    """Hidden layer sizes: a list of whole numbers >= 1 (empty: no hidden layer)."""
+    if isinstance(sizes, (str, bytes)) or not isinstance(sizes, (list, tuple)) or not all(
+        is_integer(size) and size >= 1 for size in sizes
+    ):
+        raise ValueError(
+            f"{name} must be a list of hidden layer sizes (whole numbers >= 1), for example [256, 256], or "
+            f"dict(pi=[...], qf=[...]); got {sizes!r}."
+        )
+    return [int(size) for size in sizes]
 
 
 class Actor(nn.Module):
