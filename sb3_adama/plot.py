@@ -189,12 +189,22 @@ def _event_records(path: pathlib.Path) -> Any:
 
 
 def _scalar_value(value: Any) -> float | None:
-    """A summary value as a float: a scalar logged by SB3 / torch (``simple_value``) or a 0-d float tensor."""
+    """
+    A summary value as a float: a scalar logged by SB3 / torch (``simple_value``) or a one-element numeric tensor
+    (TF2's ``tf.summary.scalar``); ``None`` for anything else (histograms, images, text, larger tensors).
+    """
     kind = value.WhichOneof("value")
     if kind == "simple_value":
         return float(value.simple_value)
-    if kind == "tensor" and (value.tensor.float_val or value.tensor.double_val):
-        return float((list(value.tensor.float_val) or list(value.tensor.double_val))[0])
+    if kind == "tensor":
+        from tensorboard.util import tensor_util
+
+        try:
+            array = tensor_util.make_ndarray(value.tensor)
+        except (TypeError, ValueError):
+            return None
+        if array.size == 1 and (np.issubdtype(array.dtype, np.floating) or np.issubdtype(array.dtype, np.integer)):
+            return float(array.reshape(-1)[0])
     return None
 
 
@@ -204,9 +214,9 @@ def read_scalars(run_dir: str | pathlib.Path, prefixes: Sequence[str]) -> dict[s
     (a run folder, or one tensorboard run such as ``tb/MADDPG_1``).
 
     Each file is read once, in the order the files were started. A run that resumed from a checkpoint wrote a new
-    file that repeats the steps its interrupted process had logged after the checkpoint: for each tag, the values a
-    later file logs from its first step on replace the earlier files' values from that step on, so every step is
-    counted once, with the values of the run that went on.
+    file that repeats the steps its interrupted process had logged after the checkpoint: from the first step a later
+    file logs anything at, its values replace the earlier files' values (of every tag), so every step is counted
+    once, with the values of the run that went on.
 
     :return: ``{tag: (env steps, values)}``, sorted by step
     """
@@ -215,21 +225,24 @@ def read_scalars(run_dir: str | pathlib.Path, prefixes: Sequence[str]) -> dict[s
     files = []
     for events in pathlib.Path(run_dir).glob("**/events.out.tfevents.*"):
         series: dict[str, list[tuple[int, float]]] = defaultdict(list)
-        started = math.inf
+        started, first_step = math.inf, math.inf
         for record in _event_records(events):
             event = event_pb2.Event.FromString(record)
             started = min(started, event.wall_time)
+            if event.summary.value:
+                first_step = min(first_step, event.step)
             for value in event.summary.value:
                 if value.tag.startswith(tuple(prefixes)):
                     number = _scalar_value(value)
                     if number is not None:
                         series[value.tag].append((event.step, number))
-        files.append((started, str(events), series))
+        files.append((started, str(events), first_step, series))
     merged: dict[str, list[tuple[int, float]]] = defaultdict(list)
-    for _, _, series in sorted(files, key=lambda item: item[:2]):
+    for _, _, first_step, series in sorted(files, key=lambda item: item[:2]):
+        for tag in merged:
+            merged[tag] = [point for point in merged[tag] if point[0] < first_step]
         for tag, points in series.items():
-            first = min(step for step, _ in points)
-            merged[tag] = [point for point in merged[tag] if point[0] < first] + points
+            merged[tag].extend(points)
     out = {}
     for tag, points in merged.items():
         points.sort(key=lambda point: point[0])

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import ast
 import importlib
+import math
 import pathlib
 import sys
 import tempfile
@@ -196,14 +197,74 @@ def _with_config(args: list[str], scratch: pathlib.Path) -> list[str]:
     if key is not None and key != known.env:
         renamed = scratch / pathlib.Path(known.conf_file).name
         renamed.write_text(yaml.safe_dump({known.env if k == key else k: v for k, v in entries.items()}))
-        index = max(i for i, arg in enumerate(args) if arg in ("-conf", "--conf-file"))
-        args[index + 1] = str(renamed)
+        args = [*_without_option(args, _CONF), "--conf-file", str(renamed)]
     entry = entries[key if key is not None else "default"]
     env_kwargs = entry.get("env_kwargs") if isinstance(entry, dict) else None
-    given = any(arg.split("=")[0] in ("--env-kwargs", "--eval-env-kwargs") for arg in args)
+    # The command line's env kwargs (--env-kwargs, or env_kwargs in -params) are rl-zoo's to apply to both envs.
+    given = any(_matches(arg, _ENV_KWARGS) or _matches(arg, _EVAL_ENV_KWARGS) for arg in args) or any(
+        value.startswith("env_kwargs:") for value in _option_values(args, _PARAMS)
+    )
     if isinstance(env_kwargs, dict) and env_kwargs and not given:
-        args += ["--eval-env-kwargs", *(f"{name}:{value!r}" for name, value in env_kwargs.items())]
+        args += ["--eval-env-kwargs", *(f"{name}:{_python_literal(name, value)}" for name, value in env_kwargs.items())]
     return args
+
+
+# rl-zoo's options that the launcher reads: the short form, the long form, and the shortest abbreviation of the
+# long form that argparse takes for it (rl-zoo has --env of its own, and --eval-episodes).
+_CONF = ("-conf", "--conf-file", "--conf")
+_PARAMS = ("-params", "--hyperparams", "--hy")
+_ENV_KWARGS = ("--env-kwargs", "--env-kwargs", "--env-")
+_EVAL_ENV_KWARGS = ("--eval-env-kwargs", "--eval-env-kwargs", "--eval-env")
+
+
+def _matches(arg: str, option: tuple[str, str, str]) -> bool:
+    """Whether ``arg`` (``-conf``, ``--conf-file=x``, ``--conf``) names ``option``, as argparse reads it."""
+    short, long, shortest = option
+    name = arg.split("=", 1)[0]
+    return name == short or (name.startswith(shortest) and long.startswith(name))
+
+
+def _without_option(args: list[str], option: tuple[str, str, str]) -> list[str]:
+    """``args`` without ``option`` (of one value, in any of its forms)."""
+    out, skip = [], False
+    for arg in args:
+        if skip:
+            skip = False
+        elif _matches(arg, option):
+            skip = "=" not in arg
+        else:
+            out.append(arg)
+    return out
+
+
+def _option_values(args: list[str], option: tuple[str, str, str]) -> list[str]:
+    """The values given to an option of many values (``-params a:1 b:2``), up to the next option."""
+    values, taking = [], False
+    for arg in args:
+        if arg.startswith("-") and not arg.lstrip("-")[:1].isdigit():
+            taking = _matches(arg, option)
+            if taking and "=" in arg:
+                values.append(arg.split("=", 1)[1])
+        elif taking:
+            values.append(arg)
+    return values
+
+
+def _python_literal(name: str, value: Any) -> str:
+    """``value`` as the Python text rl-zoo's ``--eval-env-kwargs`` evaluates back to it."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return f"float({str(value)!r})"
+    text = repr(value)
+    try:
+        same = ast.literal_eval(text) == value
+    except (ValueError, SyntaxError):
+        same = False
+    if not same:
+        raise ValueError(
+            f"env_kwargs {name}={value!r} of the config entry cannot be handed to rl-zoo's evaluation env (which "
+            "reads --eval-env-kwargs as Python literals): give it as a number, a string, a bool, a list or a dict."
+        )
+    return text
 
 
 def main(argv: list[str] | None = None) -> int:

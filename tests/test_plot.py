@@ -1,5 +1,6 @@
 """The figures command writes the paper's figures from a small experiment log."""
 
+import numpy as np
 import pytest
 
 from sb3_adama.experiments import plan_runs, run_experiments
@@ -126,29 +127,48 @@ def test_read_scalars_counts_each_step_once_across_files_and_resumes(tmp_path):
     """
     A run resumed from a checkpoint writes a second event file into the same folder that repeats the steps its
     interrupted process logged after the checkpoint: each step is read once, with the values of the run that went
-    on; a record cut short at the end of a file (a process killed while writing) is left out, not an error.
+    on, for every tag (also one the resumed run logs later or never); files are taken in the order they were
+    written, whatever their names; several values at one step of one file are all kept (several gradient steps per
+    env step); TF2's tensor scalars are read; a record cut short at the end of a file (a process killed while
+    writing) is left out, not an error.
     """
+    import os
     import time
 
+    from tensorboard.compat.proto.summary_pb2 import Summary
+    from tensorboard.util import tensor_util
     from torch.utils.tensorboard import SummaryWriter
 
     from sb3_adama.plot import read_scalars
 
-    first = SummaryWriter(str(tmp_path / "tb" / "run_1"))
+    folder = tmp_path / "tb" / "run_1"
+    first = SummaryWriter(str(folder))
     for step in range(0, 60, 10):  # the interrupted process got to 50; its checkpoint was at 30
         first.add_scalar("lr/critic", 1.0 + step, step)
-        first.add_scalar("other/tag", 0.0, step)
+    first.add_scalar("lr/sparse", 1.0, 40)
+    first.add_scalar("lr/only_first", 1.0, 20)
+    first.add_scalar("lr/only_first", 2.0, 45)
     first.close()
     time.sleep(1.1)  # tensorboard names files by the second they start
-    second = SummaryWriter(str(tmp_path / "tb" / "run_1"))
+    second = SummaryWriter(str(folder))
     for step in range(40, 80, 10):
         second.add_scalar("lr/critic", 100.0 + step, step)
+    second.add_scalar("lr/critic", 171.0, 70)  # a second gradient step at env step 70
+    second.add_scalar("lr/sparse", 2.0, 60)
+    tf2 = Summary(value=[Summary.Value(tag="lr/tf2", tensor=tensor_util.make_tensor_proto(np.float32(0.5)))])
+    second.file_writer.add_summary(tf2, 60)
     second.close()
-    second_file = max((tmp_path / "tb" / "run_1").glob("events.out.tfevents.*"))
-    with second_file.open("ab") as file:  # half a record
-        file.write(b"\x40\x00\x00\x00\x00\x00\x00\x00\x00\x00")
+    older, newer = sorted(folder.glob("events.out.tfevents.*"))
+    # Names that sort the other way round: the order is the files' own (their first event's time).
+    older.rename(folder / "events.out.tfevents.9999999999.host.1.0")
+    with newer.open("ab") as file:  # a record's header promising 64 bytes, and 3 of them
+        file.write(b"\x40\x00\x00\x00\x00\x00\x00\x00\x00\x00\x00\x00abc")
+    assert len(os.listdir(folder)) == 2
     scalars = read_scalars(tmp_path, ["lr/"])
-    assert list(scalars) == ["lr/critic"]
+    assert sorted(scalars) == ["lr/critic", "lr/only_first", "lr/sparse", "lr/tf2"]
     steps, values = scalars["lr/critic"]
-    assert steps.tolist() == [0, 10, 20, 30, 40, 50, 60, 70]
-    assert values.tolist() == [1, 11, 21, 31, 140, 150, 160, 170]
+    assert steps.tolist() == [0, 10, 20, 30, 40, 50, 60, 70, 70]
+    assert values.tolist() == [1, 11, 21, 31, 140, 150, 160, 170, 171]
+    assert [array.tolist() for array in scalars["lr/sparse"]] == [[60], [2.0]]
+    assert [array.tolist() for array in scalars["lr/only_first"]] == [[20], [1.0]]
+    assert [array.tolist() for array in scalars["lr/tf2"]] == [[60], [0.5]]

@@ -207,6 +207,13 @@ def test_set_env_and_load_refuse_an_env_whose_agents_are_laid_out_otherwise(tmp_
     own = dict(agent_layout=layout)
     custom = cls("MlpPolicy", ToyTeamEnv(n_agents=2, obs_sizes=[3, 5]), policy_kwargs=own, **small)
     custom.set_env(swapped)
+    # One policy_kwargs dict for two models of two envs: each takes its own env's layout, and is checked.
+    shared = dict(net_arch=[16])
+    cls("MlpPolicy", ToyTeamEnv(n_agents=2, obs_sizes=[3, 5]), policy_kwargs=shared, **small)
+    second = cls("MlpPolicy", swapped, policy_kwargs=shared, **small)
+    assert shared == dict(net_arch=[16]) and second.policy.agent_layout["obs_slices"] == [[0, 5], [5, 8]]
+    with pytest.raises(ValueError, match="observation slices"):
+        second.set_env(ToyTeamEnv(n_agents=2, obs_sizes=[3, 5]))
 
 
 def test_an_aec_env_is_refused_with_what_to_do():

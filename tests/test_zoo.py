@@ -229,9 +229,27 @@ def test_train_finds_an_entry_by_another_name_and_evaluates_on_the_entrys_env_kw
     assert args[-2:] == ["--eval-env-kwargs", "horizon:5"]
     assert yaml.safe_load((scratch / "short.yml").read_text()) == {GT: entry}
     assert args[args.index("--conf-file") + 1] == str(scratch / "short.yml")
+    # The config's path in each form argparse takes: replaced by the renamed copy, once.
+    for form in (["--conf-file=" + str(tmp_path / "short.yml")], ["--conf", str(tmp_path / "short.yml")],
+                 ["-conf", str(tmp_path / "short.yml")]):  # fmt: skip
+        args = _with_config(["--algo", "maddpg", "--env", GT, *form, "-n", "10"], scratch)
+        assert args == ["--algo", "maddpg", "--env", GT, "-n", "10", "--conf-file", str(scratch / "short.yml"),
+                        "--eval-env-kwargs", "horizon:5"]  # fmt: skip
     # The command line's env kwargs stay rl-zoo's to apply (it applies them to both envs).
-    given = ["--algo", "maddpg", "--env", GT, "--conf-file", str(tmp_path / "short.yml"), "--env-kwargs", "horizon:3"]
-    assert "--eval-env-kwargs" not in _with_config(given, scratch)
+    short = ["--algo", "maddpg", "--env", GT, "--conf-file", str(tmp_path / "short.yml")]
+    for given in (["--env-kwargs", "horizon:3"], ["--env-kw", "horizon:3"], ["--eval-env-kwargs", "horizon:3"],
+                  ["-params", "batch_size:8", "env_kwargs:dict(horizon=3)"]):  # fmt: skip
+        assert "--eval-env-kwargs" not in _with_config(short + given, scratch)[len(short) + len(given) :]
+    assert _with_config(short + ["-params", "batch_size:8"], scratch)[-2:] == ["--eval-env-kwargs", "horizon:5"]
+    # Values rl-zoo evaluates back as they were, or a clear error.
+    odd = {**entry, "env_kwargs": {"a": float("inf"), "b": "x:y", "c": [1, {"d": None}], "e": True}}
+    (tmp_path / "odd.yml").write_text(yaml.safe_dump({GT: odd}))
+    args = _with_config(["--algo", "maddpg", "--env", GT, "--conf-file", str(tmp_path / "odd.yml")], scratch)
+    values = args[args.index("--eval-env-kwargs") + 1 :]
+    assert {v.split(":", 1)[0]: eval(v.split(":", 1)[1]) for v in values} == odd["env_kwargs"]  # as rl-zoo reads them
+    (tmp_path / "date.yml").write_text(f"{GT}:\n  env_kwargs: {{start: 2026-01-01}}\n")
+    with pytest.raises(ValueError, match="env_kwargs start=datetime.date.*cannot be handed to rl-zoo"):
+        _with_config(["--algo", "maddpg", "--env", GT, "--conf-file", str(tmp_path / "date.yml")], scratch)
     (tmp_path / "twice.yml").write_text(yaml.safe_dump({"gt": entry, "going_together": entry}))
     with pytest.raises(ValueError, match="several entries for 'sb3_adama/GoingTogether-v0'"):
         _with_config(["--algo", "maddpg", "--env", GT, "--conf-file", str(tmp_path / "twice.yml")], scratch)

@@ -16,9 +16,14 @@ _REWARD_MODES = ("mean", "sum")
 def _flat_box(space: spaces.Space, what: str, agent: str) -> spaces.Box:
     """Check that ``space`` is a ``Box`` and return it flattened to one dimension."""
     # What to do about it: an env's own continuous variant for actions; a wrapper that flattens for observations.
+    passes = (
+        "observations go through gymnasium.spaces.flatten"
+        if what == "observation"
+        else "actions go through gymnasium.spaces.unflatten on their way to the env"
+    )
     own_wrapper = (
         f"wrap the parallel env in a wrapper of your own (pettingzoo.utils.BaseParallelWrapper) whose {what} space "
-        f"is gymnasium.spaces.flatten_space(space) and whose {what}s go through gymnasium.spaces.flatten"
+        f"is gymnasium.spaces.flatten_space(space) and whose {passes}"
     )
     if isinstance(space, (spaces.Discrete, spaces.MultiDiscrete, spaces.MultiBinary)):
         fix = "Use the env's continuous variant (mpe2: `continuous_actions=True`)." if what == "action" else (

@@ -306,7 +306,8 @@ class MADDPG(OffPolicyAlgorithm):
                     "inner env's observation: apply such a wrapper to each agent's observation on the PettingZoo "
                     "env, inside JointActionWrapper."
                 )
-            self.policy_kwargs["agent_layout"] = layout
+            # A copy: SB3 keeps the caller's dict, and a second model built from it would take this layout as given.
+            self.policy_kwargs = {**self.policy_kwargs, "agent_layout": layout}
             self._layout_from_env = True
         else:
             # Given by the user (a layout of their own, checked against no env) or restored by load (its flag too).
