@@ -174,6 +174,23 @@ def test_bad_input_names_the_fix(tmp_path, capsys):
     with pytest.raises(SystemExit):
         main(["run", "--env", "gt", "--conf-file", str(broken), "--output", str(tmp_path)])
     assert "is not valid YAML" in capsys.readouterr().err
+    # 0 is a value, not "the default" (it once trained the entry's 500,000 steps).
+    for option in ("--timesteps", "--eval-freq"):
+        with pytest.raises(SystemExit):
+            main(["run", "--env", "gt", "--methods", "fixed", "--timesteps", "300", option, "0",
+                  "--output", str(tmp_path)])  # fmt: skip
+        assert "must be >= 1" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["run", "--env", "gt", "--methods", "fixed", "--timesteps", "300", "--workers", "0", "--output",
+              str(tmp_path)])  # fmt: skip
+    assert "workers must be >= 1" in capsys.readouterr().err
+    # An output that cannot hold the runs is said before anything trains.
+    a_file = tmp_path.parent / f"{tmp_path.name}_file"
+    a_file.write_text("not a folder")
+    with pytest.raises(SystemExit):
+        main(["run", "--env", "gt", "--methods", "fixed", "--timesteps", "300", "--output", str(a_file)])
+    assert f"The output '{a_file}' is not a folder the runs can be written to" in capsys.readouterr().err
+    assert a_file.read_text() == "not a folder"
     assert os.listdir(tmp_path) == []
 
 

@@ -312,12 +312,25 @@ def test_a_controller_of_the_users_own_that_hands_out_a_bad_rate_stops_training_
         def _update(self, critic_contribution, actor_contributions) -> None:
             if self.bad == "negative":
                 self.actor_lrs = -self.actor_lrs
-            else:
+            elif self.bad == "nan":
                 self.critic_lr = float("nan")
+            elif self.bad == "short":  # one rate for two agents: the other would keep the optimizer's first rate
+                self.actor_lrs = self.actor_lrs[:1]
+            elif self.bad == "long":
+                self.actor_lrs = np.full(self.n_agents + 1, 1e-3)
+            elif self.bad == "matrix":
+                self.actor_lrs = np.full((self.n_agents, 1), 1e-3)
+            else:
+                self.critic_lr = [1e-3]
 
     for bad in ("negative", "nan"):
         model = MADDPG("MlpPolicy", make_toy_env(), lr_controller=Flipping(bad), learning_starts=20, batch_size=8)
         with pytest.raises(ValueError, match="Flipping gave the rates .* must be finite and >= 0"):
+            model.learn(60)
+    for bad in ("short", "long", "matrix", "critic list"):
+        model = MADDPG("MlpPolicy", make_toy_env(), lr_controller=Flipping(bad), learning_starts=20, batch_size=8)
+        with pytest.raises(ValueError, match=r"Flipping gave l_c = .* l_c must be one number and l_a one number per "
+                                             r"agent, shape \(2,\)"):  # fmt: skip
             model.learn(60)
 
 
@@ -368,3 +381,19 @@ def test_net_arch_forms_build_those_layers():
         assert hidden == actor
         critic_layers = [m for m in model.critic.modules() if isinstance(m, th.nn.Linear)]
         assert [layer.out_features for layer in critic_layers][:-1] == critic
+
+
+def test_a_controller_of_the_users_own_with_an_unknown_order_or_direction_is_refused_when_the_model_is_built():
+    from sb3_adama.common.lr_controllers import FixedLR
+
+    for attribute, value in (("order", 3), ("order", "2"), ("direction", "bar")):
+        controller = FixedLR(1e-3, 1e-3)
+        setattr(controller, attribute, value)
+        with pytest.raises(ValueError, match=f"FixedLR.{attribute} must be one of"):
+            MADDPG("MlpPolicy", make_toy_env(), lr_controller=controller, **FAST)
+
+
+@pytest.mark.parametrize("n_steps", [0, 2.5, True])
+def test_bad_n_steps_is_refused(n_steps):
+    with pytest.raises(ValueError, match="n_steps must be an integer >= 1"):
+        MADDPG("MlpPolicy", make_toy_env(), n_steps=n_steps, **FAST)

@@ -34,6 +34,7 @@ import pathlib
 import queue
 import shutil
 import sys
+import tempfile
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -311,6 +312,20 @@ def _run_in_worker(spec: RunSpec, index: int) -> dict[str, Any]:
     return run_one(spec, report=lambda steps, latest: _progress.put((index, steps, latest)))
 
 
+def check_output_folder(output: str | pathlib.Path) -> None:
+    """A ``ValueError`` before anything trains unless ``output`` is (or can be made) a folder one can write to."""
+    path = pathlib.Path(output)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=path, prefix=".write_check_"):
+            pass
+    except OSError as error:
+        raise ValueError(
+            f"The output {str(path)!r} is not a folder the runs can be written to ({error.strerror or error}): "
+            "give --output a folder of your own (it is made if missing)."
+        ) from None
+
+
 def run_experiments(
     specs: Sequence[RunSpec],
     output: str | pathlib.Path,
@@ -333,8 +348,9 @@ def run_experiments(
 
     check_constructible(specs)
     check_finished(specs)
+    check_output_folder(output)
     cores = available_cores()
-    workers = workers or cores
+    workers = cores if workers is None else workers
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}.")
     threads = max(1, cores // workers)

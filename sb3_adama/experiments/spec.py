@@ -183,10 +183,14 @@ def plan_runs(
             model_kwargs[key] = value
         with_action_noise(model_kwargs, 1)  # a wrong noise_type or noise_std is said now, before any run trains
         n_agents = _count_agents(env_id, entry.env_kwargs)
-        budget = int(timesteps or entry.n_timesteps)
-        frequency = int(eval_freq or max(1, budget // 50))
+        # None is "not given" (the entry's budget, 50 evaluations); 0 is a value, and refused.
+        budget = int(entry.n_timesteps if timesteps is None else timesteps)
+        frequency = int(max(1, budget // 50) if eval_freq is None else eval_freq)
         if budget < 1 or frequency < 1 or eval_episodes < 1:
-            raise ValueError("timesteps, eval_freq and eval_episodes must be >= 1.")
+            raise ValueError(
+                f"timesteps, eval_freq and eval_episodes must be >= 1 (--timesteps, --eval-freq, --eval-episodes), "
+                f"got {budget}, {frequency} and {eval_episodes}."
+            )
         for method in methods[env_id]:
             method_kwargs = get_method(method).model_kwargs(model_kwargs, n_agents)
             for seed in seeds:

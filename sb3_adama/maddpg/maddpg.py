@@ -22,7 +22,7 @@ from stable_baselines3.common.vec_env import VecEnv
 from torch.nn import functional as F
 
 from sb3_adama.common.callbacks import controller_values
-from sb3_adama.common.lr_controllers import LRController, make_lr_controller
+from sb3_adama.common.lr_controllers import DIRECTIONS, ORDERS, LRController, make_lr_controller
 from sb3_adama.common.optim_directions import update_direction, update_directions
 from sb3_adama.common.utils import is_integer, is_plain_sgd
 from sb3_adama.envs.layout import layout_difference, single_agent_layout, unread_entries
@@ -225,6 +225,8 @@ class MADDPG(OffPolicyAlgorithm):
             raise ValueError("exploration_initial_eps and exploration_final_eps must lie in [0, 1].")
         if exploration_episodes < 0:
             raise ValueError(f"exploration_episodes must be >= 0, got {exploration_episodes}.")
+        if not is_integer(n_steps) or n_steps < 1:
+            raise ValueError(f"n_steps must be an integer >= 1 (1: one-step TD targets), got {n_steps!r}.")
         if not is_integer(policy_delay) or policy_delay < 1:
             raise ValueError(f"policy_delay must be an integer >= 1 (TD3: 2), got {policy_delay!r}.")
         if not _is_number(target_policy_noise) or not np.isfinite(target_policy_noise) or target_policy_noise < 0:
@@ -320,6 +322,14 @@ class MADDPG(OffPolicyAlgorithm):
         self.actors = self.policy.actors
         self.critic = self.policy.critic
         self.lr_controller.setup(self.policy.n_agents)
+        # A controller of the user's own sets these as class attributes: checked here, not at the first update.
+        order, direction = getattr(self.lr_controller, "order", 1), getattr(self.lr_controller, "direction", None)
+        if not any(order == allowed and type(order) is type(allowed) for allowed in ORDERS):
+            raise ValueError(f"{type(self.lr_controller).__name__}.order must be one of {ORDERS}, got {order!r}.")
+        if direction not in DIRECTIONS:
+            raise ValueError(
+                f"{type(self.lr_controller).__name__}.direction must be one of {DIRECTIONS}, got {direction!r}."
+            )
         self._hessian_is_zero = self.policy.critic_is_piecewise_linear
         self._plain_sgd = all(
             is_plain_sgd(optimizer) for optimizer in (self.policy.critic_optimizer, self.policy.actors_optimizer)
@@ -593,8 +603,22 @@ class MADDPG(OffPolicyAlgorithm):
     def _apply_learning_rates(self) -> None:
         """Give the optimizers the controller's rates: the only place rates come from (checked: a controller of the
         user's own could hand out a NaN, or a negative rate, which would turn descent into ascent)."""
-        critic_lr = float(self.lr_controller.critic_lr)
-        actor_lrs = [float(lr) for lr in self.lr_controller.actor_lrs]
+        controller = self.lr_controller
+        n_agents = self.policy.n_agents
+        actor_array = np.asarray(controller.actor_lrs if controller.actor_lrs is not None else [])
+        if (
+            not _is_number(controller.critic_lr)
+            or actor_array.shape != (n_agents,)
+            or not (np.issubdtype(actor_array.dtype, np.floating) or np.issubdtype(actor_array.dtype, np.integer))
+        ):
+            raise ValueError(
+                f"{type(controller).__name__} gave l_c = {controller.critic_lr!r} and l_a = "
+                f"{' '.join(repr(controller.actor_lrs).split())} "
+                f"at update {self._n_updates}: l_c must be one number and l_a one number per agent, shape "
+                f"({n_agents},)."
+            )
+        critic_lr = float(controller.critic_lr)
+        actor_lrs = [float(lr) for lr in actor_array]
         if not all(math.isfinite(lr) and lr >= 0 for lr in (critic_lr, *actor_lrs)):
             raise ValueError(
                 f"{type(self.lr_controller).__name__} gave the rates l_c = {critic_lr}, l_a = {actor_lrs} at update "
