@@ -397,3 +397,9 @@ def test_a_controller_of_the_users_own_with_an_unknown_order_or_direction_is_ref
 def test_bad_n_steps_is_refused(n_steps):
     with pytest.raises(ValueError, match="n_steps must be an integer >= 1"):
         MADDPG("MlpPolicy", make_toy_env(), n_steps=n_steps, **FAST)
+
+
+@pytest.mark.parametrize("optimizer_class", [th.optim.LBFGS, "Adam", th.nn.Linear])
+def test_an_optimizer_class_the_update_cannot_step_is_refused(optimizer_class):
+    with pytest.raises(ValueError, match="optimizer_class must be a torch optimizer that steps without a closure"):
+        MADDPG("MlpPolicy", make_toy_env(), policy_kwargs=dict(optimizer_class=optimizer_class), **FAST)

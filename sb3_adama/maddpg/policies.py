@@ -449,6 +449,13 @@ class MADDPGPolicy(BasePolicy):
         self.actors_target.train(False)
         self.critic_target.train(False)
 
+        if not (isinstance(self.optimizer_class, type) and issubclass(self.optimizer_class, th.optim.Optimizer)) or (
+            issubclass(self.optimizer_class, th.optim.LBFGS)
+        ):
+            raise ValueError(
+                f"optimizer_class must be a torch optimizer that steps without a closure and takes one parameter "
+                f"group per actor (th.optim.Adam, SGD, RMSprop, ...), got {self.optimizer_class!r}."
+            )
         lr = lr_schedule(1)
         self.critic_optimizer = self.optimizer_class(self.critic.parameters(), lr=lr, **self.optimizer_kwargs)
         self.actors_optimizer = self.optimizer_class(
