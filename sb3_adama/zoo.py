@@ -171,7 +171,7 @@ def _with_config(args: list[str], scratch: pathlib.Path) -> list[str]:
 
     import yaml
 
-    from sb3_adama.experiments.config import ALGORITHMS, default_config, entry_key, read_entries
+    from sb3_adama.experiments.config import ALGORITHMS, default_config, entry_key, no_entry_error, read_entries
 
     parser = argparse.ArgumentParser(add_help=False)
     parser.add_argument("--algo")
@@ -191,9 +191,7 @@ def _with_config(args: list[str], scratch: pathlib.Path) -> list[str]:
     entries = read_entries(known.conf_file)
     key = entry_key(entries, known.env, known.conf_file)
     if key is None and "default" not in entries:  # rl-zoo falls back to a YAML file's "default" entry
-        raise ValueError(
-            f"{known.conf_file} has no entry for {known.env!r}; its entries are {sorted(map(str, entries))}."
-        )
+        raise no_entry_error(known.conf_file, known.env, entries)
     if key is not None and key != known.env:
         renamed = scratch / pathlib.Path(known.conf_file).name
         renamed.write_text(yaml.safe_dump({known.env if k == key else k: v for k, v in entries.items()}))

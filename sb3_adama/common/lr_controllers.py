@@ -36,6 +36,15 @@ def _positive_float(name: str, value: Any) -> float:
     return float(value)
 
 
+def check_order_and_direction(order: Any, direction: Any, owner: str = "") -> None:
+    """A ``ValueError`` unless ``order`` is one of :data:`ORDERS` (of its type: ``True`` is not 1) and ``direction``
+    one of :data:`DIRECTIONS`; ``owner`` (``"MyController."``) prefixes the names in the message."""
+    if not any(order == allowed and type(order) is type(allowed) for allowed in ORDERS):
+        raise ValueError(f"{owner}order must be one of {ORDERS}, got {order!r}.")
+    if direction not in DIRECTIONS:
+        raise ValueError(f"{owner}direction must be one of {DIRECTIONS}, got {direction!r}.")
+
+
 def _unit(vector: np.ndarray) -> np.ndarray | None:
     """``vector / ||vector||``, scaled first by the largest entry so the norm cannot overflow or underflow."""
     if not np.all(np.isfinite(vector)):
@@ -307,10 +316,7 @@ class AdaMa(LRController):
             raise ValueError(f"alpha must be in [0, 1), got {alpha!r}.")
         if not _is_real_number(epsilon) or not 0 < epsilon < 0.5:
             raise ValueError(f"epsilon must be in (0, 0.5), got {epsilon!r}.")
-        if not any(order == allowed and type(order) is type(allowed) for allowed in ORDERS):
-            raise ValueError(f"order must be one of {ORDERS}, got {order!r}.")
-        if direction not in DIRECTIONS:
-            raise ValueError(f"direction must be one of {DIRECTIONS}, got {direction!r}.")
+        check_order_and_direction(order, direction)
         if not is_integer(auto_m_updates) or auto_m_updates < 1:
             raise ValueError(f"auto_m_updates must be an integer >= 1, got {auto_m_updates!r}.")
         for name, value in (("adapt_direction", adapt_direction), ("adapt_magnitude", adapt_magnitude)):

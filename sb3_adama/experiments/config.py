@@ -106,6 +106,11 @@ def entry_key(entries: dict[Any, Any], env_id: str, conf_file: str | pathlib.Pat
     return matches[0] if matches else None
 
 
+def no_entry_error(conf_file: str | pathlib.Path, env_id: str, entries: dict[Any, Any]) -> ValueError:
+    """The error for a config without ``env_id``'s entry, with the entries it has."""
+    return ValueError(f"{conf_file} has no entry for {env_id!r}; its entries are {sorted(map(str, entries))}.")
+
+
 def find_entry(conf_file: str | pathlib.Path, env_id: str) -> tuple[str, dict[str, Any]]:
     """
     :param conf_file: an rl-zoo YAML config
@@ -115,7 +120,7 @@ def find_entry(conf_file: str | pathlib.Path, env_id: str) -> tuple[str, dict[st
     entries = read_entries(conf_file)
     key = entry_key(entries, env_id, conf_file)
     if key is None:
-        raise ValueError(f"{conf_file} has no entry for {env_id!r}; its entries are {sorted(map(str, entries))}.")
+        raise no_entry_error(conf_file, env_id, entries)
     return key, copy.deepcopy(entries[key])
 
 

@@ -22,7 +22,7 @@ from stable_baselines3.common.vec_env import VecEnv
 from torch.nn import functional as F
 
 from sb3_adama.common.callbacks import controller_values
-from sb3_adama.common.lr_controllers import DIRECTIONS, ORDERS, LRController, make_lr_controller
+from sb3_adama.common.lr_controllers import LRController, check_order_and_direction, make_lr_controller
 from sb3_adama.common.optim_directions import update_direction, update_directions
 from sb3_adama.common.utils import is_integer, is_plain_sgd
 from sb3_adama.envs.layout import layout_difference, single_agent_layout, unread_entries
@@ -323,13 +323,11 @@ class MADDPG(OffPolicyAlgorithm):
         self.critic = self.policy.critic
         self.lr_controller.setup(self.policy.n_agents)
         # A controller of the user's own sets these as class attributes: checked here, not at the first update.
-        order, direction = getattr(self.lr_controller, "order", 1), getattr(self.lr_controller, "direction", None)
-        if not any(order == allowed and type(order) is type(allowed) for allowed in ORDERS):
-            raise ValueError(f"{type(self.lr_controller).__name__}.order must be one of {ORDERS}, got {order!r}.")
-        if direction not in DIRECTIONS:
-            raise ValueError(
-                f"{type(self.lr_controller).__name__}.direction must be one of {DIRECTIONS}, got {direction!r}."
-            )
+        check_order_and_direction(
+            getattr(self.lr_controller, "order", 1),
+            getattr(self.lr_controller, "direction", None),
+            owner=f"{type(self.lr_controller).__name__}.",
+        )
         self._hessian_is_zero = self.policy.critic_is_piecewise_linear
         self._plain_sgd = all(
             is_plain_sgd(optimizer) for optimizer in (self.policy.critic_optimizer, self.policy.actors_optimizer)
