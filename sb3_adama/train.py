@@ -66,11 +66,29 @@ def report_against_random(model: Any, args: argparse.Namespace, env_kwargs: dict
         stderr = returns.std(ddof=1) / np.sqrt(len(returns)) if len(returns) > 1 else 0.0
         return f"{returns.mean():.2f} ± {stderr:.2f}"
 
-    verdict = "above" if trained.mean() > random.mean() else "NOT above"
     return (
         f"Mean return over {args.eval_episodes} evaluation episodes (± standard error): trained policy "
-        f"{summary(trained)}, random actions {summary(random)} on the same episodes: the policy is {verdict} "
-        f"random.\nLearning curves and learning rates: {_tensorboard()} --logdir {pathlib.Path(args.output) / 'tb'}"
+        f"{summary(trained)}, random actions {summary(random)} on the same episodes: {verdict(trained, random)}."
+        f"\nLearning curves and learning rates: {_tensorboard()} --logdir {pathlib.Path(args.output) / 'tb'}"
+    )
+
+
+def verdict(trained: np.ndarray, random: np.ndarray) -> str:
+    """
+    Whether the trained policy's returns are above random actions' on the same episodes: their paired differences'
+    mean against twice its standard error (about a 95% interval), so that a lucky few episodes are not a verdict.
+    """
+    differences = trained - random
+    if len(differences) < 2:
+        return "one episode is too few to tell the policy from random (--eval-episodes 10, say)"
+    stderr = differences.std(ddof=1) / np.sqrt(len(differences))
+    if differences.mean() > 2 * stderr:
+        return "the policy is above random"
+    if differences.mean() < -2 * stderr:
+        return "the policy is BELOW random"
+    return (
+        f"the policy is NOT clearly above random (the difference {differences.mean():.2f} is within twice its "
+        f"standard error {stderr:.2f}; more episodes or more training would tell)"
     )
 
 
@@ -107,7 +125,9 @@ def build_parser() -> argparse.ArgumentParser:
         "the same episodes (0: skip; default: %(default)s)",
     )
     parser.add_argument(
-        "--overwrite", action="store_true", help="replace a model already in OUTPUT (without it, such a run is refused)"
+        "--overwrite",
+        action="store_true",
+        help="replace a model already in OUTPUT, and its tensorboard logs (without it, such a run is refused)",
     )
     parser.add_argument("--device", default="auto")
     parser.add_argument("--no-progress-bar", action="store_true", help="hide the progress bar")
@@ -160,7 +180,10 @@ def main(argv: list[str] | None = None) -> int:
     except (ValueError, TypeError, AssertionError) as error:  # SB3 asserts the action space's type
         parser.exit(2, f"{parser.prog}: error: {error}\n")
     output.mkdir(parents=True, exist_ok=True)
-    # config.json always describes the run in OUTPUT: an old model replaced (--overwrite) goes before training starts.
+    # config.json always describes the run in OUTPUT: an old model replaced (--overwrite) goes before training starts,
+    # and with it its tensorboard logs, which would otherwise show beside the new run's as a second run (MADDPG_2).
+    if args.overwrite:
+        shutil.rmtree(output / "tb", ignore_errors=True)
     (output / "model.zip").unlink(missing_ok=True)
     optimizer = policy_kwargs["optimizer_class"]
     config = dict(vars(args), device=str(model.device), optimizer=f"{optimizer.__module__}.{optimizer.__qualname__}")

@@ -5,13 +5,14 @@ import re
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 import torch as th
 from toy_envs import installed_simple_spread
 
 from sb3_adama import MADDPG
 from sb3_adama.envs.registry import resolve_env_id
-from sb3_adama.train import main, parse_key_values
+from sb3_adama.train import main, parse_key_values, verdict
 
 
 def test_train_writes_model_config_and_tensorboard_logs(tmp_path):
@@ -90,6 +91,16 @@ def test_train_prints_the_policys_return_next_to_random_actions(tmp_path, capsys
     assert "policy is above random" in out and f"tensorboard --logdir {tmp_path / 'tb'}" in out
 
 
+def test_the_verdict_needs_the_difference_to_stand_out_from_its_noise():
+    random = np.array([-20.0, -18.0, -22.0, -19.0, -21.0])
+    assert verdict(random + 5.0 + np.array([0.1, -0.1, 0.2, -0.2, 0.0]), random) == "the policy is above random"
+    assert "BELOW random" in verdict(random - 5.0, random)
+    # A higher mean that one lucky episode makes is not "above random".
+    lucky = random + np.array([30.0, -5.0, -5.0, -5.0, -5.0])
+    assert lucky.mean() > random.mean() and "NOT clearly above random" in verdict(lucky, random)
+    assert "too few" in verdict(random[:1] + 5.0, random[:1])
+
+
 def _train(out, *extra):
     argv = ["--timesteps", "200", "--output", str(out), "--eval-episodes", "0", "--no-progress-bar"]
     return main([*argv, "--hyperparams", "learning_starts=50", "batch_size=16", *extra])
@@ -111,7 +122,11 @@ def test_a_second_run_into_the_same_output_keeps_the_first_model_unless_told_to_
         assert (out / "model.zip").read_bytes() == model_bytes
         assert json.loads((out / "config.json").read_text()) == config
     assert "--overwrite" in capsys.readouterr().err
+    (old_logs,) = (out / "tb").iterdir()
     assert _train(out, "--env", "Pendulum-v1", "--overwrite") == 0
+    # The replaced run's curves go with it: one tensorboard run, the new one's (SB3 would have added MADDPG_2).
+    (new_logs,) = (out / "tb").iterdir()
+    assert new_logs.name == old_logs.name and any(new_logs.iterdir())
     assert json.loads((out / "config.json").read_text())["env"] == "Pendulum-v1"
     assert MADDPG.load(out / "model.zip").observation_space.shape == (3,)
 
