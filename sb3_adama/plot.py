@@ -12,7 +12,8 @@ The paper's figures from ``python -m sb3_adama.experiments run`` logs: ``python 
 - ``all``: every one of them
 
 Each figure is written as ``OUTPUT/<name>.png`` (and ``.pdf``, by ``--formats``). The tensorboard figures take one
-seed (``--seed``); their curves are averaged over bins when a run logged more steps than ``--points``.
+seed (``--seed``); their curves are averaged over bins when a run logged more steps than ``--points``. A run folder
+whose tensorboard logs were removed is drawn from its ``scalars.csv`` where :func:`write_scalar_digest` wrote one.
 """
 
 from __future__ import annotations
@@ -35,6 +36,8 @@ from sb3_adama.common.utils import optional_import
 from sb3_adama.experiments.tables import check_one_method_per_label
 
 KINDS = ("curves", "actor-rates", "rates", "critic-contribution")
+# A run's binned scalars, for a run folder whose tensorboard logs are gone (write_scalar_digest).
+DIGEST = "scalars.csv"
 DIRECTION_CONTROLLERS = ("adama", "adaptive_direction")
 MAGNITUDE_CONTROLLERS = ("adama", "adaptive_magnitude")
 
@@ -211,7 +214,8 @@ def _scalar_value(value: Any) -> float | None:
 def read_scalars(run_dir: str | pathlib.Path, prefixes: Sequence[str]) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """
     The tensorboard scalars whose tags start with one of ``prefixes``, from every event file under ``run_dir``
-    (a run folder, or one tensorboard run such as ``tb/MADDPG_1``).
+    (a run folder, or one tensorboard run such as ``tb/MADDPG_1``). A run folder without event files but with the
+    digest ``scalars.csv`` (:func:`write_scalar_digest`) gives the digest's binned values.
 
     Each file is read once, in the order the files were started. A run that resumed from a checkpoint wrote a new
     file that repeats the steps its interrupted process had logged after the checkpoint: from the first step a later
@@ -222,6 +226,8 @@ def read_scalars(run_dir: str | pathlib.Path, prefixes: Sequence[str]) -> dict[s
     """
     from tensorboard.compat.proto import event_pb2
 
+    if not any(pathlib.Path(run_dir).glob("**/events.out.tfevents.*")) and (pathlib.Path(run_dir) / DIGEST).is_file():
+        return _read_digest(pathlib.Path(run_dir) / DIGEST, prefixes)
     files = []
     for events in pathlib.Path(run_dir).glob("**/events.out.tfevents.*"):
         series: dict[str, list[tuple[int, float]]] = defaultdict(list)
@@ -248,6 +254,45 @@ def read_scalars(run_dir: str | pathlib.Path, prefixes: Sequence[str]) -> dict[s
         points.sort(key=lambda point: point[0])
         out[tag] = (np.array([p[0] for p in points], dtype=float), np.array([p[1] for p in points], dtype=float))
     return out
+
+
+def write_scalar_digest(
+    run_dir: str | pathlib.Path, prefixes: Sequence[str] = ("lr/", "adama/"), points: int = 1000
+) -> pathlib.Path | None:
+    """
+    Write ``run_dir/scalars.csv``, the run's tensorboard scalars of ``prefixes`` averaged over ``points`` equal bins
+    per tag (as the figures bin them: at ``--points`` up to ``points`` they are drawn the same from it), a few hundred
+    kilobytes that can be kept where the logs cannot. :func:`read_scalars` reads it for a run folder without
+    tensorboard logs. Nothing is written for a run without such scalars.
+
+    :return: the file written, or ``None``
+    """
+    run_dir = pathlib.Path(run_dir)
+    scalars = read_scalars(run_dir, prefixes)
+    if not scalars:
+        return None
+    path = run_dir / DIGEST
+    fresh = path.with_name(path.name + ".tmp")
+    with fresh.open("w", newline="") as file:
+        writer = csv.writer(file)
+        writer.writerow(["tag", "step", "value"])
+        for tag in sorted(scalars):
+            steps, values = _bin(*scalars[tag], points)
+            writer.writerows((tag, repr(float(step)), repr(float(value))) for step, value in zip(steps, values))
+    fresh.replace(path)
+    return path
+
+
+def _read_digest(path: pathlib.Path, prefixes: Sequence[str]) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """The binned scalars of a digest (:func:`write_scalar_digest`) whose tags start with one of ``prefixes``."""
+    merged: dict[str, list[tuple[float, float]]] = defaultdict(list)
+    with path.open(newline="") as file:
+        for row in csv.DictReader(file):
+            if row["tag"].startswith(tuple(prefixes)):
+                merged[row["tag"]].append((float(row["step"]), float(row["value"])))
+    return {
+        tag: (np.array([p[0] for p in points]), np.array([p[1] for p in points])) for tag, points in merged.items()
+    }
 
 
 def _bin(x: np.ndarray, y: np.ndarray, points: int) -> tuple[np.ndarray, np.ndarray]:

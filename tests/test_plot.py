@@ -172,3 +172,61 @@ def test_read_scalars_counts_each_step_once_across_files_and_resumes(tmp_path):
     assert [array.tolist() for array in scalars["lr/sparse"]] == [[60], [2.0]]
     assert [array.tolist() for array in scalars["lr/only_first"]] == [[20], [1.0]]
     assert [array.tolist() for array in scalars["lr/tf2"]] == [[60], [0.5]]
+
+
+def test_a_runs_scalar_digest_stands_in_for_its_tensorboard_logs(small_log, tmp_path):
+    """
+    docs/results/scalar_digest.py keeps what the study reads from a run's tensorboard logs (which are not
+    committed): once the logs are gone, the figures are drawn from the binned scalars.csv and the rates tables read
+    the exact numbers of rates.json, the same as from the logs.
+    """
+    import importlib.util
+    import pathlib
+    import shutil
+
+    from sb3_adama.plot import _bin, read_scalars, write_scalar_digest
+
+    results = pathlib.Path(__file__).resolve().parents[1] / "docs" / "results"
+
+    def load(name):
+        spec = importlib.util.spec_from_file_location(name, results / f"{name}.py")
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+        return module
+
+    auto_m, contributions, scalar_digest = (load(name) for name in ("auto_m", "contributions", "scalar_digest"))
+    runs = tmp_path / "runs"
+    shutil.copytree(small_log, runs)
+    run = next(path.parent for path in runs.glob("**/adama/seed_0/config.json"))
+    logged = read_scalars(run, ["lr/", "adama/"])
+    rates, phases = auto_m.run_rates(run), contributions.run_phase_stats(run, 0.1)
+    assert rates is not None and phases is not None
+
+    assert scalar_digest.main([str(runs)]) == 0
+    digested = {path.parent for path in runs.glob("**/rates.json")}
+    assert digested == {path.parent for path in runs.glob("**/done.json")}  # every finished run, fixed ones too
+    for path in digested:
+        shutil.rmtree(path / "tb")
+    assert auto_m.run_rates(run) == rates and contributions.run_phase_stats(run, 0.1) == phases
+    assert contributions.run_phase_stats(run, 0.3) is None  # an ε it did not keep: no made-up numbers
+    kept = read_scalars(run, ["lr/", "adama/"])
+    assert sorted(kept) == sorted(logged)
+    for tag, (steps, values) in logged.items():  # fewer points than the bins: every value as logged
+        np.testing.assert_array_equal(kept[tag][0], steps)
+        np.testing.assert_array_equal(kept[tag][1], values)
+    assert sorted(read_scalars(run, ["lr/critic"])) == ["lr/critic"]
+
+    # More points than bins: the bins' means, as the figures draw them.
+    (run / "tb").mkdir()
+    shutil.copytree(small_log / run.relative_to(runs) / "tb", run / "tb", dirs_exist_ok=True)
+    write_scalar_digest(run, points=7)
+    shutil.rmtree(run / "tb")
+    steps, values = read_scalars(run, ["lr/critic"])["lr/critic"]
+    expected = _bin(*logged["lr/critic"], 7)
+    np.testing.assert_allclose(steps, expected[0], rtol=1e-12)
+    np.testing.assert_allclose(values, expected[1], rtol=1e-12)
+    assert len(steps) == 7
+
+    figures = tmp_path / "figures"
+    assert main(["rates", "--input", str(runs), "--output", str(figures), "--formats", "png"]) == 0
+    assert any(figures.glob("rates_*.png"))

@@ -1,7 +1,8 @@
 """
 The m that m="auto" chose in every AdaMa run of a stage (the mean critic contribution of its first 100 updates,
 logged as adama/m), beside the paper's hand-set m (Table 1), and the rates AdaMa then held: the mean l_c and ||l_a||
-over the last 80% of the logged updates. Reads the runs' tensorboard logs:
+over the last 80% of the logged updates. Reads the runs' tensorboard logs, or where they are gone the numbers
+docs/results/scalar_digest.py kept from them (the run's rates.json):
 
     python docs/results/auto_m.py runs/study/mpe --methods adama,adaptive_magnitude
 """
@@ -9,6 +10,7 @@ over the last 80% of the logged updates. Reads the runs' tensorboard logs:
 from __future__ import annotations
 
 import argparse
+import json
 import pathlib
 
 import numpy as np
@@ -24,6 +26,26 @@ PAPER_M = {
 }
 
 
+def run_rates(run_dir: pathlib.Path) -> tuple[float, float, float] | None:
+    """(m chosen, mean l_c, mean ||l_a|| over the last 80% of the logged updates) of one run, or None without them."""
+    digest = read_digest(run_dir)
+    if digest is not None:
+        return tuple(digest["rates"]) if digest.get("rates") is not None else None
+    scalars = read_scalars(run_dir, ["adama/m", "lr/critic", "lr/actor_norm"])
+    if "adama/m" not in scalars:
+        return None
+    late = {tag: values[len(values) // 5 :] for tag, (_, values) in scalars.items()}
+    return float(scalars["adama/m"][1][-1]), float(np.mean(late["lr/critic"])), float(np.mean(late["lr/actor_norm"]))
+
+
+def read_digest(run_dir: pathlib.Path) -> dict | None:
+    """A run's rates.json (docs/results/scalar_digest.py) when its tensorboard logs are gone; else None."""
+    path = run_dir / "rates.json"
+    if any(run_dir.glob("tb/**/events.out.tfevents.*")) or not path.is_file():
+        return None
+    return json.loads(path.read_text())
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("input", type=pathlib.Path, help="an `experiments run` output folder")
@@ -34,13 +56,9 @@ def main() -> None:
     for run_dir, settings in run_folders(args.input):
         if settings["method"] not in methods or not (run_dir / "done.json").is_file():
             continue
-        scalars = read_scalars(run_dir, ["adama/m", "lr/critic", "lr/actor_norm"])
-        if "adama/m" not in scalars:
-            continue
-        late = {tag: values[len(values) // 5 :] for tag, (_, values) in scalars.items()}
-        rows.setdefault((settings["env"], settings["method"]), []).append(
-            (float(scalars["adama/m"][1][-1]), float(np.mean(late["lr/critic"])), float(np.mean(late["lr/actor_norm"])))
-        )
+        rates = run_rates(run_dir)
+        if rates is not None:
+            rows.setdefault((settings["env"], settings["method"]), []).append(rates)
     print(
         "| env | method | seeds | m chosen (mean; min–max) | the paper's m | mean l_c, last 80% "
         "| mean ‖l_a‖, last 80% |"

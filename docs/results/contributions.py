@@ -3,7 +3,8 @@ The critic's contribution against AdaMa's m, phase by phase of training: for eve
 median over the logged updates of each phase of `critic_contribution / m` (the quantity eq. (2) clips to
 [ε, 1 − ε]), and the share of those updates where the clip holds l_c at its floor (ratio < ε) or its ceiling
 (ratio > 1 − ε). Each cell is the median over seeds. Reads the runs' tensorboard logs (adama/critic_contribution,
-adama/m):
+adama/m), or where they are gone the numbers docs/results/scalar_digest.py kept from them (rates.json, at the ε it
+kept them for):
 
     python docs/results/contributions.py runs/study/mpe --methods adama --epsilon 0.1
 """
@@ -12,11 +13,15 @@ from __future__ import annotations
 
 import argparse
 import pathlib
+import sys
 
 import numpy as np
 
 from sb3_adama.experiments.config import env_label, env_sort_key
 from sb3_adama.plot import read_scalars, run_folders
+
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
+from auto_m import read_digest  # noqa: E402
 
 # Phases as fractions of the run's logged updates; the study's MPE runs anneal exploration over their first 20%.
 PHASES = ((0.0, 0.05), (0.05, 0.2), (0.2, 0.6), (0.6, 1.0))
@@ -31,6 +36,19 @@ def phase_stats(ratio: np.ndarray, epsilon: float) -> list[tuple[float, float, f
     return out
 
 
+def run_phase_stats(run_dir: pathlib.Path, epsilon: float) -> list[tuple[float, float, float]] | None:
+    """:func:`phase_stats` of one run's critic contribution / m, or None without them (or not kept at epsilon)."""
+    digest = read_digest(run_dir)
+    if digest is not None:
+        stats = digest.get("phases", {}).get(repr(float(epsilon)))
+        return [tuple(phase) for phase in stats] if stats is not None else None
+    scalars = read_scalars(run_dir, ["adama/critic_contribution", "adama/m"])
+    if "adama/m" not in scalars or "adama/critic_contribution" not in scalars:
+        return None
+    m = float(scalars["adama/m"][1][-1])
+    return phase_stats(scalars["adama/critic_contribution"][1] / m, epsilon)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("input", type=pathlib.Path, help="an `experiments run` output folder")
@@ -42,13 +60,10 @@ def main() -> None:
     for run_dir, settings in run_folders(args.input):
         if settings["method"] not in methods or not (run_dir / "done.json").is_file():
             continue
-        scalars = read_scalars(run_dir, ["adama/critic_contribution", "adama/m"])
-        if "adama/m" not in scalars or "adama/critic_contribution" not in scalars:
-            continue
-        m = float(scalars["adama/m"][1][-1])
-        ratio = scalars["adama/critic_contribution"][1] / m
-        key = (settings.get("algo", "maddpg"), settings["env"], settings["method"])
-        rows.setdefault(key, []).append(phase_stats(ratio, args.epsilon))
+        stats = run_phase_stats(run_dir, args.epsilon)
+        if stats is not None:
+            key = (settings.get("algo", "maddpg"), settings["env"], settings["method"])
+            rows.setdefault(key, []).append(stats)
     names = [f"{start:.0%}–{stop:.0%}" for start, stop in PHASES]
     print(
         f"Median of critic contribution / m per phase of the logged updates (in brackets: % of updates with l_c at "

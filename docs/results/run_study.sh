@@ -20,7 +20,7 @@
 #   bash docs/results/run_study.sh fig9        # Figure 9 at the learning configs' setting, 1e5 steps, 2 seeds
 #   bash docs/results/run_study.sh l2          # a diagnostic: AdaMa with the budget l = 0.02 instead of 0.01
 #   bash docs/results/run_study.sh collect     # the figures and tables of docs/RESULTS.md from the finished runs
-#   bash docs/results/run_study.sh save        # copy what resumes the study (all but tb/ and models) to docs/results/raw
+#   bash docs/results/run_study.sh save        # copy what resumes the study (all but tb/, models, checkpoints) to docs/results/raw
 #   bash docs/results/run_study.sh restore     # on a new machine: put docs/results/raw back under runs/study
 #
 # Budgets (CPU, 2 cores): 1e4 episodes per MPE run, exploration annealed over 2e3 episodes (the paper: 1e4),
@@ -239,8 +239,9 @@ mujoco)
     done
     ;;
 collect)
-    # Figures from the runs' evaluations and tensorboard logs (these need the machine that trained them: tb/ is
-    # not saved), tables from their summary.csv. What is not trained yet is left out.
+    # Figures from the runs' evaluations and tensorboard logs (tb/ is not saved: a run restored on another
+    # machine is drawn from the digest the save stage kept, scalars.csv and rates.json), tables from their
+    # summary.csv. What is not trained yet is left out.
     FIG=docs/results/figures
     TAB=docs/results/tables
     mkdir -p "$FIG" "$TAB"
@@ -333,6 +334,8 @@ collect)
     if [ -d "$OUT/mujoco_learn" ]; then
         $PY docs/results/eval_table.py "$OUT/mujoco_learn" --every 20000 > "$TAB/mujoco_learn.md"
         # The rates the default held and its critic's contribution against m (finished runs; their tensorboard logs).
+        # (The runs of sessions 10 to 12 are not in them: their logs went with the machine before digests were kept,
+        # and their tables are kept as written then, tables/mujoco_learn_*_first_machine.md.)
         $PY docs/results/auto_m.py "$OUT/mujoco_learn" --methods adama_adam > "$TAB/mujoco_learn_rates.md"
         $PY docs/results/contributions.py "$OUT/mujoco_learn" --methods adama_adam > "$TAB/mujoco_learn_contributions.md"
     fi
@@ -354,9 +357,11 @@ collect)
     $PY docs/results/fill_results.py
     ;;
 save)
-    # Small files only (configs, evaluations, done markers, trials); the Optuna database through SQLite's
+    # Small files only (configs, evaluations, done markers, trials, and what the tables and figures read from the
+    # finished runs' tensorboard logs, digested: scalars.csv and rates.json); the Optuna database through SQLite's
     # backup, which is consistent even while a grid worker writes to it.
     mkdir -p docs/results/raw
+    $PY docs/results/scalar_digest.py "$OUT"
     tar -C "$OUT" --exclude=tb --exclude=model.zip --exclude='*.db' --exclude='checkpoint*' --exclude='.*.checkpoint*' --exclude='.*.lock' -cf - . | tar -C docs/results/raw -xf -
     find "$OUT" -name '*.db' | while read -r db; do
         target="docs/results/raw/${db#"$OUT"/}"

@@ -1,0 +1,66 @@
+"""
+Keep what the study reads from its runs' tensorboard logs, which are not committed (hundreds of MB a MuJoCo run) and
+are lost with the machine that trained them: for every finished run under a stage's folder that still has its logs,
+
+- ``scalars.csv``: the learning rates and AdaMa's contributions binned to 1000 points per tag
+  (``sb3_adama.plot.write_scalar_digest``), from which ``python -m sb3_adama.plot`` draws the run as it would from
+  its logs at its default ``--points``;
+- ``rates.json``: the exact numbers of auto_m.py (m chosen, mean l_c and ||l_a|| over the last 80% of the logged
+  updates) and of contributions.py (the phases' medians of c / m and the shares at l_c's floor and ceiling, at
+  ε = 0.05 and 0.1), which read it for a run whose logs are gone.
+
+Run by ``bash docs/results/run_study.sh save`` before it copies the runs to docs/results/raw:
+
+    python docs/results/scalar_digest.py runs/study
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import pathlib
+import sys
+
+from sb3_adama.plot import DIGEST, write_scalar_digest
+
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
+from auto_m import run_rates  # noqa: E402
+from contributions import run_phase_stats  # noqa: E402
+
+EPSILONS = (0.05, 0.1)
+
+
+def digest(run_dir: pathlib.Path) -> bool:
+    """Write the run's scalars.csv and rates.json from its logs; False where it has no logs (nothing written)."""
+    if not any(run_dir.glob("tb/**/events.out.tfevents.*")):
+        return False
+    write_scalar_digest(run_dir)
+    kept = {
+        "rates": run_rates(run_dir),
+        "phases": {repr(epsilon): run_phase_stats(run_dir, epsilon) for epsilon in EPSILONS},
+    }
+    fresh = run_dir / "rates.json.tmp"
+    fresh.write_text(json.dumps(kept, indent=1) + "\n")
+    fresh.replace(run_dir / "rates.json")
+    return True
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("input", type=pathlib.Path, help="a folder of `experiments run` outputs (searched below)")
+    parser.add_argument("--again", action="store_true", help="rewrite the digests already written")
+    args = parser.parse_args(argv)
+    written = 0
+    for config in sorted(args.input.glob("**/config.json")):
+        run_dir = config.parent
+        if not (run_dir / "done.json").is_file():
+            continue  # a run still training: its logs grow
+        if not args.again and (run_dir / "rates.json").is_file() and (run_dir / DIGEST).is_file():
+            continue
+        written += digest(run_dir)
+    print(f"scalar_digest: {written} run(s) digested under {args.input}", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
