@@ -16,7 +16,8 @@ LAYOUTS = {
 
 
 def model_for(layout: str, **kwargs) -> MADDPG:
-    return MADDPG("MlpPolicy", make_toy_env(**LAYOUTS[layout]), seed=0, learning_starts=50, batch_size=16, **kwargs)
+    kwargs = {"seed": 0, "learning_starts": 50, "batch_size": 16, **kwargs}
+    return MADDPG("MlpPolicy", make_toy_env(**LAYOUTS[layout]), **kwargs)
 
 
 def loop_actions(policy, obs: th.Tensor) -> th.Tensor:
@@ -79,6 +80,21 @@ def test_the_batched_weights_follow_every_change_of_the_actors(tmp_path):
     with th.no_grad():
         policy.actors[1].mu[0].weight.add_(1.0)  # a hand edit of one actor
     assert th.allclose(policy.act(obs), loop_actions(policy, obs), atol=1e-6)
+    # Writes through .data, which no version counter records: SB3's polyak_update (copying another model's actors
+    # in), .data.copy_, an init function on .data.
+    from stable_baselines3.common.utils import polyak_update
+
+    polyak_update(model_for("heterogeneous", seed=1).policy.actors.parameters(), policy.actors.parameters(), 1.0)
+    copied = policy.act(obs)
+    assert not th.allclose(copied, after_training) and th.allclose(copied, loop_actions(policy, obs), atol=1e-6)
+    policy.actors[0].mu[-2].bias.data.copy_(th.full_like(policy.actors[0].mu[-2].bias, 3.0))
+    th.nn.init.normal_(policy.actors[1].mu[0].weight.data)
+    assert th.allclose(policy.act(obs), loop_actions(policy, obs), atol=1e-6)
+    np.testing.assert_allclose(
+        model.predict(obs.numpy(), deterministic=True)[0],
+        model.policy.unscale_action(loop_actions(policy, obs).numpy()),
+        atol=1e-6,
+    )
 
 
 def test_the_batched_weights_are_no_parameters_and_predict_uses_them():

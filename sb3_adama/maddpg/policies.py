@@ -126,9 +126,11 @@ class BatchedActors:
     Every actor in one batched forward, for acting (``predict``, exploration, evaluation): one ``baddbmm`` per layer
     over weights stacked from ``actors``, instead of one small module call per actor and layer.
 
-    ``actors`` stay the only parameters: the stacked weights are copies, never trained, rebuilt when an actor's
-    parameter changed (an optimizer step, ``load``, ``set_parameters``, ``to(device)``; detected from the tensors'
-    version counters, so nothing has to remember to refresh them). Agents whose observation or action sizes differ
+    ``actors`` stay the only parameters: the stacked weights are copies, never trained, refreshed from the actors at
+    every call (one copy of the weights, so that every kind of write is seen: an optimizer step, ``load``,
+    ``set_parameters``, and in-place writes through ``.data`` such as SB3's ``polyak_update``, which no version
+    counter records), and laid out again when the actors' modules or tensors are replaced (``to(device)``, a new
+    ``.data``). Nothing has to remember to refresh them. Agents whose observation or action sizes differ
     are batched too: inputs are zero-padded to the largest observation, weights to the largest layer (zero rows and
     columns), and each agent's action is sliced out. A padded unit's pre-activation is 0 and its outgoing weights are
     0, so no padding reaches a real output.
@@ -172,20 +174,27 @@ class BatchedActors:
             kinds.append([type(layer) for layer in layers])
         return bool(kinds) and all(kind == kinds[0] for kind in kinds)
 
-    def _version(self) -> tuple:
-        # Which modules, then each parameter's storage and in-place version (optimizer steps and load_state_dict
-        # write in place; to() and .data swap the storage). Cheap: no walk over the module tree per call.
+    def _layout_key(self) -> tuple:
+        # Which modules, then each parameter's storage, type and shape (to() and a new .data swap the storage; the
+        # values are copied at every call). Cheap: no walk over the module tree per call.
         modules = tuple(map(id, self.actors))
         if modules != self._modules:
             self._modules = modules
             self._params = list(self.actors.parameters())
-        return modules, tuple((p._version, p.data_ptr(), p.dtype) for p in self._params)
+        return modules, tuple((p.data_ptr(), p.dtype, p.device, p.shape) for p in self._params)
+
+    def _refresh(self) -> None:
+        """Copy the actors' current values into the stacked weights (all of them, in one call)."""
+        with th.no_grad():
+            th._foreach_copy_(self._targets, self._sources)
 
     def _build(self) -> None:
         n = len(self.actors)
         layers = [list(actor.mu) for actor in self.actors]
         reference = next(self.actors.parameters())
         self._steps: list[tuple[str, Any]] = []
+        self._targets: list[th.Tensor] = []  # views of the stacked weights, and the parameters they copy
+        self._sources: list[th.Tensor] = []
         for k, layer in enumerate(layers[0]):
             if isinstance(layer, nn.Linear):
                 linears = [agent_layers[k] for agent_layers in layers]
@@ -195,9 +204,11 @@ class BatchedActors:
                 weight = reference.new_zeros((n, out_size, in_size))
                 bias = reference.new_zeros((n, 1, out_size))
                 for i, linear in enumerate(linears):
-                    weight[i, : linear.out_features, : linear.in_features] = linear.weight.detach()
+                    self._targets.append(weight[i, : linear.out_features, : linear.in_features])
+                    self._sources.append(linear.weight)
                     if linear.bias is not None:
-                        bias[i, 0, : linear.out_features] = linear.bias.detach()
+                        self._targets.append(bias[i, 0, : linear.out_features])
+                        self._sources.append(linear.bias)
                 sizes = [(linear.in_features, linear.out_features) for linear in linears]
                 equal = len(set(sizes)) == 1
                 self._steps.append(("linear", (bias, weight.transpose(1, 2), sizes, equal)))
@@ -228,12 +239,13 @@ class BatchedActors:
                 [th.arange(i * self._out_size, i * self._out_size + size, device=reference.device)
                  for i, size in enumerate(action_sizes)]  # fmt: skip
             )
-        self._key = self._version()
+        self._key = self._layout_key()
 
     def __call__(self, obs: th.Tensor) -> th.Tensor:
         """The joint action for joint observations ``obs`` of shape ``(batch, obs_dim)``; no gradients."""
-        if self._key != self._version():
+        if self._key != self._layout_key():
             self._build()
+        self._refresh()
         n, batch = len(self.obs_slices), obs.shape[0]
         with th.no_grad():
             if self._equal_obs:
