@@ -208,6 +208,20 @@ def test_a_config_entry_is_found_by_any_of_the_envs_names(tmp_path):
         load_entry(conf, "sb3_adama/GoingTogether-v0")
 
 
+def test_an_entry_without_controller_settings_runs_every_method_at_its_defaults(tmp_path):
+    # A user's own entry (no lr_controller_kwargs): the methods that are not its controller take their defaults.
+    from sb3_adama.common.lr_controllers import settings_for
+
+    conf = tmp_path / "conf.yml"
+    conf.write_text("gt: {n_timesteps: 100, policy: MlpPolicy, learning_starts: 10, batch_size: 8}\n")
+    specs = plan_runs("maddpg", [GT], {GT: ["adam", "fixed", "sgd", "adama"]}, [0], tmp_path / "out", conf_file=conf)
+    controllers = {spec.method: build(spec).lr_controller for spec in specs}
+    assert controllers["adam"].critic_lr == 0.01 and type(controllers["fixed"]).__name__ == "FixedLR"
+    assert settings_for(None, "fixed", "adama") == {} == settings_for({}, "fixed", "adama")
+    with pytest.raises(ValueError, match="plain arguments of 'adama', but 'fixed''s are needed"):
+        settings_for({"m": 5}, "fixed", "adama")  # settings that are another controller's still are an error
+
+
 def test_a_pettingzoo_module_is_an_env_for_the_runner():
     from sb3_adama.experiments.config import resolve_env_id
 

@@ -517,7 +517,8 @@ def settings_by_alias(lr_controller_kwargs: dict[str, Any] | None) -> dict[str, 
 def settings_for(lr_controller_kwargs: dict[str, Any] | None, alias: str, owner: str) -> dict[str, Any]:
     """
     Controller ``alias``'s settings in ``lr_controller_kwargs``: its part when they are keyed by alias, or all of
-    them when they are plain arguments, which belong to controller ``owner`` (the configured ``lr_controller``).
+    them when they are plain arguments, which belong to controller ``owner`` (the configured ``lr_controller``);
+    none at all (an entry without ``lr_controller_kwargs``) are every controller's defaults.
 
     :raises ValueError: the kwargs hold no settings for ``alias``; the message says what to add
     """
@@ -529,12 +530,14 @@ def settings_for(lr_controller_kwargs: dict[str, Any] | None, alias: str, owner:
                 f"{alias!r} (an empty mapping for the defaults)."
             )
         return by_alias[alias]
+    if not lr_controller_kwargs:
+        return {}  # no settings at all: every controller's defaults
     if owner != alias:
         raise ValueError(
             f"lr_controller_kwargs are the plain arguments of {owner!r}, but {alias!r}'s are needed: key them by "
             "controller alias, as zoo_configs/maddpg.yml does."
         )
-    return dict(lr_controller_kwargs or {})
+    return dict(lr_controller_kwargs)
 
 
 def _budget(given: Any, default_l: Any) -> float:
