@@ -38,6 +38,9 @@ from sb3_adama.experiments.tables import check_one_method_per_label
 KINDS = ("curves", "actor-rates", "rates", "critic-contribution")
 # A run's binned scalars, for a run folder whose tensorboard logs are gone (write_scalar_digest).
 DIGEST = "scalars.csv"
+# An unfinished run's scalars as logged so far, carried with its portable checkpoint to another machine, where its
+# logs start again (write_carried_scalars): read as the run's first event file.
+CARRIED = "scalars_carried.npz"
 DIRECTION_CONTROLLERS = ("adama", "adaptive_direction")
 MAGNITUDE_CONTROLLERS = ("adama", "adaptive_magnitude")
 
@@ -214,8 +217,9 @@ def _scalar_value(value: Any) -> float | None:
 def read_scalars(run_dir: str | pathlib.Path, prefixes: Sequence[str]) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """
     The tensorboard scalars whose tags start with one of ``prefixes``, from every event file under ``run_dir``
-    (a run folder, or one tensorboard run such as ``tb/MADDPG_1``). A run folder without event files but with the
-    digest ``scalars.csv`` (:func:`write_scalar_digest`) gives the digest's binned values.
+    (a run folder, or one tensorboard run such as ``tb/MADDPG_1``). A run folder's ``scalars_carried.npz``
+    (:func:`write_carried_scalars`) is read as its first event file; a run folder without either but with the digest
+    ``scalars.csv`` (:func:`write_scalar_digest`) gives the digest's binned values.
 
     Each file is read once, in the order the files were started. A run that resumed from a checkpoint wrote a new
     file that repeats the steps its interrupted process had logged after the checkpoint: from the first step a later
@@ -226,10 +230,16 @@ def read_scalars(run_dir: str | pathlib.Path, prefixes: Sequence[str]) -> dict[s
     """
     from tensorboard.compat.proto import event_pb2
 
-    if not any(pathlib.Path(run_dir).glob("**/events.out.tfevents.*")) and (pathlib.Path(run_dir) / DIGEST).is_file():
-        return _read_digest(pathlib.Path(run_dir) / DIGEST, prefixes)
+    run_dir = pathlib.Path(run_dir)
+    carried = run_dir / CARRIED
+    if not any(run_dir.glob("**/events.out.tfevents.*")) and not carried.is_file() and (run_dir / DIGEST).is_file():
+        return _read_digest(run_dir / DIGEST, prefixes)
     files = []
-    for events in pathlib.Path(run_dir).glob("**/events.out.tfevents.*"):
+    if carried.is_file():
+        carried_series = _read_carried(carried, prefixes)
+        first = min((points[0][0] for points in carried_series.values() if points), default=math.inf)
+        files.append((-math.inf, str(carried), first, carried_series))
+    for events in run_dir.glob("**/events.out.tfevents.*"):
         series: dict[str, list[tuple[int, float]]] = defaultdict(list)
         started, first_step = math.inf, math.inf
         for record in _event_records(events):
@@ -281,6 +291,43 @@ def write_scalar_digest(
             writer.writerows((tag, repr(float(step)), repr(float(value))) for step, value in zip(steps, values))
     fresh.replace(path)
     return path
+
+
+def write_carried_scalars(run_dir: str | pathlib.Path, prefixes: Sequence[str]) -> pathlib.Path | None:
+    """
+    Write ``run_dir/scalars_carried.npz``: the scalars of ``prefixes`` that the run logged so far (its event files
+    and what it carried already), every value (tensorboard keeps them as float32, and so does this), so that a run
+    continued on another machine from its portable checkpoint, which starts its logs again, is read whole:
+    :func:`read_scalars` takes the file as the run's first event file.
+
+    :return: the file written, or ``None`` when there are no such scalars
+    """
+    run_dir = pathlib.Path(run_dir)
+    scalars = read_scalars(run_dir, prefixes)
+    if not scalars:
+        return None
+    tags = sorted(scalars)
+    arrays = {"__tags__": np.array(json.dumps(tags))}
+    for i, tag in enumerate(tags):
+        steps, values = scalars[tag]
+        arrays[f"steps_{i}"] = steps.astype(np.int64)
+        arrays[f"values_{i}"] = values.astype(np.float32)
+    path = run_dir / CARRIED
+    fresh = path.with_name(path.name + ".tmp")
+    with fresh.open("wb") as file:
+        np.savez_compressed(file, **arrays)
+    fresh.replace(path)
+    return path
+
+
+def _read_carried(path: pathlib.Path, prefixes: Sequence[str]) -> dict[str, list[tuple[int, float]]]:
+    with np.load(path, allow_pickle=False) as saved:
+        tags = json.loads(str(saved["__tags__"]))
+        return {
+            tag: list(zip(saved[f"steps_{i}"].tolist(), saved[f"values_{i}"].astype(float).tolist()))
+            for i, tag in enumerate(tags)
+            if tag.startswith(tuple(prefixes))
+        }
 
 
 def _read_digest(path: pathlib.Path, prefixes: Sequence[str]) -> dict[str, tuple[np.ndarray, np.ndarray]]:

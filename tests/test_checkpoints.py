@@ -237,3 +237,73 @@ def test_a_run_waited_for_is_taken_from_the_process_that_trained_it(tmp_path, ca
     waiter.join(timeout=60)
     assert not waiter.is_alive() and result["summary"] == trained  # the first worker's run, not trained again
     assert f"waiting for process {os.getpid()}, which is training it" in capsys.readouterr().err
+
+
+@pytest.fixture(scope="module")
+def straight_spread(tmp_path_factory):
+    env = installed_simple_spread()
+    spec = spec_for(env, tmp_path_factory.mktemp("straight_spread"), checkpoint_freq=0)
+    run_one(spec)
+    return env, spec
+
+
+def test_a_portable_checkpoint_continues_the_run_bit_for_bit_without_its_buffer(straight_spread, tmp_path, capsys):
+    """
+    `experiments portable` keeps the model, the env's state and the buffer's actions: the run folder without
+    checkpoint/ and checkpoint.prev/ (as a repository keeps it) continues from it, its buffer rebuilt by replaying
+    the actions, to the same evaluations and final parameters as the run straight through.
+    """
+    import shutil
+
+    from sb3_adama.experiments.__main__ import main
+
+    env, reference = straight_spread
+    spec = interrupted(env, tmp_path / "runs", steps=900)  # checkpoints at 400 and 800 env steps
+    assert main(["portable", str(tmp_path / "runs")]) == 0
+    portable = spec.path / "checkpoint.portable"
+    assert sorted(path.name for path in portable.iterdir()) == ["actions.npz", "env.pkl", "model.zip", "state.json"]
+    assert json.loads((portable / "state.json").read_text())["num_timesteps"] == 800
+    # The actions are a small part of the buffer (here 5 of the 2 x 18 + 5 + 2 values a transition holds).
+    assert (portable / "actions.npz").stat().st_size * 4 < (spec.path / "checkpoint" / "buffer.npz").stat().st_size
+    for name in ("checkpoint", "checkpoint.prev"):
+        shutil.rmtree(spec.path / name)
+    capsys.readouterr()
+    run_one(spec)
+    err = capsys.readouterr().err
+    assert "continuing from 800" in err and "differ" not in err
+    assert_same(spec, reference)
+    assert not portable.exists()
+
+
+def test_a_replay_that_differs_from_the_recording_is_reported_and_the_run_goes_on(straight_spread, tmp_path, capsys):
+    from sb3_adama.experiments.checkpoints import write_portable
+
+    env, _ = straight_spread
+    spec = interrupted(env, tmp_path, steps=500)
+    write_portable(spec.path)
+    for name in ("checkpoint", "checkpoint.prev"):
+        if (spec.path / name).exists():
+            import shutil
+
+            shutil.rmtree(spec.path / name)
+    state_file = spec.path / "checkpoint.portable" / "state.json"
+    state = json.loads(state_file.read_text())
+    state["buffer"]["arrays"]["rewards"] = "0" * 64  # as another machine's rounding would leave the rewards
+    state_file.write_text(json.dumps(state))
+    capsys.readouterr()
+    summary = run_one(spec)
+    err = capsys.readouterr().err
+    assert "the replayed transitions differ from the recorded ones (rewards)" in err
+    assert summary["timesteps"] == budget(env)["timesteps"]
+
+
+def test_checkpoints_that_cannot_be_made_portable_are_named_and_left_alone(tmp_path, capsys):
+    from sb3_adama.experiments.__main__ import main
+
+    spec = interrupted("gt", tmp_path, steps=900)  # the package's MPE env: pickled whole, not replayable
+    assert main(["portable", str(tmp_path)]) == 0
+    err = capsys.readouterr().err
+    assert "left as it is" in err and "not replayable" in err and "0 checkpoint(s) made portable, 1 left" in err
+    assert not (spec.path / "checkpoint.portable").exists() and (spec.path / "checkpoint").exists()
+    with pytest.raises(SystemExit):
+        main(["portable", str(tmp_path / "no such folder")])

@@ -230,3 +230,40 @@ def test_a_runs_scalar_digest_stands_in_for_its_tensorboard_logs(small_log, tmp_
     figures = tmp_path / "figures"
     assert main(["rates", "--input", str(runs), "--output", str(figures), "--formats", "png"]) == 0
     assert any(figures.glob("rates_*.png"))
+
+
+def test_scalars_carried_with_a_portable_checkpoint_are_read_as_the_runs_first_event_file(small_log, tmp_path):
+    """
+    An unfinished run continued on another machine starts its tensorboard logs again: what it logged before is
+    carried (scalars_carried.npz, every value) and read first; the new logs replace it from their first step on.
+    """
+    import shutil
+
+    from torch.utils.tensorboard import SummaryWriter
+
+    from sb3_adama.plot import read_scalars, write_carried_scalars
+
+    source = next(path.parent for path in small_log.glob("**/adama/seed_0/config.json"))
+    run = tmp_path / "run"
+    shutil.copytree(source, run)
+    logged = read_scalars(run, ["lr/"])
+    assert write_carried_scalars(run, ["lr/critic", "lr/actor_norm"]) == run / "scalars_carried.npz"
+    assert write_carried_scalars(run, ["no/such/tag"]) is None
+    shutil.rmtree(run / "tb")
+    carried = read_scalars(run, ["lr/"])
+    assert sorted(carried) == ["lr/actor_norm", "lr/critic"]  # only the tags carried
+    for tag in carried:
+        np.testing.assert_array_equal(carried[tag][0], logged[tag][0])
+        np.testing.assert_array_equal(carried[tag][1], logged[tag][1])  # tensorboard's float32 values, all kept
+    # The run goes on elsewhere from a checkpoint at the middle step: its new log replaces what came after it.
+    steps = logged["lr/critic"][0]
+    middle = int(steps[len(steps) // 2])
+    writer = SummaryWriter(str(run / "tb" / "adama_1"))
+    for step in (middle, middle + 10, int(steps[-1]) + 50):
+        writer.add_scalar("lr/critic", 0.5, step)
+    writer.close()
+    critic_steps, critic_values = read_scalars(run, ["lr/critic"])["lr/critic"]
+    before = steps < middle
+    assert critic_steps.tolist() == [*steps[before].tolist(), middle, middle + 10, int(steps[-1]) + 50]
+    np.testing.assert_array_equal(critic_values[: before.sum()], logged["lr/critic"][1][before])
+    assert critic_values[before.sum() :].tolist() == [0.5, 0.5, 0.5]

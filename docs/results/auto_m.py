@@ -16,7 +16,7 @@ import pathlib
 import numpy as np
 
 from sb3_adama.experiments.config import env_label, env_sort_key
-from sb3_adama.plot import read_scalars, run_folders
+from sb3_adama.plot import CARRIED, read_scalars, run_folders
 
 PAPER_M = {
     "sb3_adama/GoingTogether-v0": 10,
@@ -41,7 +41,7 @@ def run_rates(run_dir: pathlib.Path) -> tuple[float, float, float] | None:
 def read_digest(run_dir: pathlib.Path) -> dict | None:
     """A run's rates.json (docs/results/scalar_digest.py) when its tensorboard logs are gone; else None."""
     path = run_dir / "rates.json"
-    if any(run_dir.glob("tb/**/events.out.tfevents.*")) or not path.is_file():
+    if any(run_dir.glob("tb/**/events.out.tfevents.*")) or (run_dir / CARRIED).is_file() or not path.is_file():
         return None
     return json.loads(path.read_text())
 

@@ -360,9 +360,22 @@ save)
     # Small files only (configs, evaluations, done markers, trials, and what the tables and figures read from the
     # finished runs' tensorboard logs, digested: scalars.csv and rates.json); the Optuna database through SQLite's
     # backup, which is consistent even while a grid worker writes to it.
+    # An unfinished run leaves with a portable checkpoint (the model, the env's state and the buffer's actions:
+    # tens of MB where its checkpoint is hundreds) and its scalars so far, so that `restore` on another machine
+    # continues it: `experiments run` rebuilds the buffer from the actions. A finished run's are removed.
     mkdir -p docs/results/raw
+    $PY -m sb3_adama.experiments portable "$OUT"
     $PY docs/results/scalar_digest.py "$OUT"
-    tar -C "$OUT" --exclude=tb --exclude=model.zip --exclude='*.db' --exclude='checkpoint*' --exclude='.*.checkpoint*' --exclude='.*.lock' -cf - . | tar -C docs/results/raw -xf -
+    tar -C "$OUT" --exclude=tb --exclude=model.zip --exclude='*.db' --exclude=checkpoint --exclude=checkpoint.prev \
+        --exclude='checkpoint*.tmp' --exclude='*.tmp' --exclude='.*.checkpoint*' --exclude='.*.lock' -cf - . \
+        | tar -C docs/results/raw -xf -
+    find "$OUT" -type d -name checkpoint.portable | while read -r portable; do  # its model.zip was left out above
+        target="docs/results/raw/${portable#"$OUT"/}"
+        rm -rf "$target" && mkdir -p "$(dirname "$target")" && cp -r "$portable" "$target"
+    done
+    find docs/results/raw -name done.json | while read -r done; do
+        rm -rf "$(dirname "$done")/checkpoint.portable" "$(dirname "$done")/scalars_carried.npz"
+    done
     find "$OUT" -name '*.db' | while read -r db; do
         target="docs/results/raw/${db#"$OUT"/}"
         mkdir -p "$(dirname "$target")"

@@ -9,6 +9,10 @@ are lost with the machine that trained them: for every finished run under a stag
   updates) and of contributions.py (the phases' medians of c / m and the shares at l_c's floor and ceiling, at
   ε = 0.05 and 0.1), which read it for a run whose logs are gone.
 
+An unfinished run with a portable checkpoint (``python -m sb3_adama.experiments portable``), which another machine
+is to continue, gets ``scalars_carried.npz`` instead: the same tags as logged so far, every value, read as the run's
+first event file there, so that its digest covers the whole run once it finishes.
+
 Run by ``bash docs/results/run_study.sh save`` before it copies the runs to docs/results/raw:
 
     python docs/results/scalar_digest.py runs/study
@@ -21,18 +25,20 @@ import json
 import pathlib
 import sys
 
-from sb3_adama.plot import DIGEST, write_scalar_digest
+from sb3_adama.plot import CARRIED, DIGEST, write_carried_scalars, write_scalar_digest
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 from auto_m import run_rates  # noqa: E402
 from contributions import run_phase_stats  # noqa: E402
 
 EPSILONS = (0.05, 0.1)
+# What the tables and figures read, carried whole with an unfinished run.
+CARRIED_TAGS = ("lr/critic", "lr/actor_norm", "lr/actor_direction/", "adama/m", "adama/critic_contribution")
 
 
 def digest(run_dir: pathlib.Path) -> bool:
     """Write the run's scalars.csv and rates.json from its logs; False where it has no logs (nothing written)."""
-    if not any(run_dir.glob("tb/**/events.out.tfevents.*")):
+    if not any(run_dir.glob("tb/**/events.out.tfevents.*")) and not (run_dir / CARRIED).is_file():
         return False
     write_scalar_digest(run_dir)
     kept = {
@@ -50,15 +56,22 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("input", type=pathlib.Path, help="a folder of `experiments run` outputs (searched below)")
     parser.add_argument("--again", action="store_true", help="rewrite the digests already written")
     args = parser.parse_args(argv)
-    written = 0
+    written = carried = 0
     for config in sorted(args.input.glob("**/config.json")):
         run_dir = config.parent
         if not (run_dir / "done.json").is_file():
-            continue  # a run still training: its logs grow
+            # A run still training: its logs grow. One to be continued elsewhere carries them.
+            if (run_dir / "checkpoint.portable").is_dir() and write_carried_scalars(run_dir, CARRIED_TAGS):
+                carried += 1
+            continue
         if not args.again and (run_dir / "rates.json").is_file() and (run_dir / DIGEST).is_file():
             continue
         written += digest(run_dir)
-    print(f"scalar_digest: {written} run(s) digested under {args.input}", file=sys.stderr)
+    print(
+        f"scalar_digest: {written} run(s) digested, {carried} unfinished run(s)' scalars carried ({CARRIED}) under "
+        f"{args.input}",
+        file=sys.stderr,
+    )
     return 0
 
 

@@ -55,7 +55,7 @@ def _common(parser: argparse.ArgumentParser) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python -m sb3_adama.experiments", description=DESCRIPTION)
-    commands = parser.add_subparsers(dest="command", required=True, metavar="{run,grid,table,methods}")
+    commands = parser.add_subparsers(dest="command", required=True, metavar="{run,grid,table,methods,portable}")
 
     run = commands.add_parser(
         "run",
@@ -192,7 +192,39 @@ def build_parser() -> argparse.ArgumentParser:
     )
 
     commands.add_parser("methods", help="list the methods", description="List the methods `run` knows.")
+    portable = commands.add_parser(
+        "portable",
+        help="make the unfinished runs' checkpoints portable, to continue them on another machine",
+        description="For every unfinished run under the folders given, write checkpoint.portable/ from its newest "
+        "checkpoint: the model, the env's state and the replay buffer's actions only (tens of bytes a step, where "
+        "the buffer is hundreds), from which `run` on another machine rebuilds the buffer by stepping the env "
+        "through the actions again, and goes on. Copy the run folders without checkpoint/ and checkpoint.prev/. "
+        "Runs on an env that is not replayable (the package's MPE scenarios, pickled whole) or whose buffer has "
+        "wrapped are named and left as they are.",
+    )
+    portable.add_argument("inputs", nargs="+", metavar="FOLDER", help="`run` OUTPUT folders, or run folders")
     return parser
+
+
+def _portable(args: argparse.Namespace) -> int:
+    from sb3_adama.experiments.checkpoints import NAMES, write_portable
+
+    made, refused = 0, 0
+    for folder in args.inputs:
+        if not pathlib.Path(folder).is_dir():
+            raise ValueError(f"{folder} is not a folder")
+        for config in sorted(pathlib.Path(folder).glob("**/config.json")):
+            run_dir = config.parent
+            if (run_dir / "done.json").is_file() or not any((run_dir / name).exists() for name in NAMES[:2]):
+                continue
+            try:
+                print(f"{write_portable(run_dir)}", file=sys.stderr)
+                made += 1
+            except (ValueError, OSError) as error:  # OSError: a checkpoint replaced while it was read
+                print(f"left as it is: {error}", file=sys.stderr)
+                refused += 1
+    print(f"portable: {made} checkpoint(s) made portable, {refused} left as they were", file=sys.stderr)
+    return 0
 
 
 def _envs(values: list[str]) -> list[str]:
@@ -363,6 +395,8 @@ def main(argv: list[str] | None = None) -> int:
             return _methods()
         if args.command == "table":
             return _table(args)
+        if args.command == "portable":
+            return _portable(args)
         if args.algo and args.conf_file is None:
             args.conf_file = str(default_config(args.algo))
         return _run(args) if args.command == "run" else _grid(args)

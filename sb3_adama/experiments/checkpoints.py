@@ -14,6 +14,14 @@ actions, which puts a deterministic env (MuJoCo, mpe2) in the same state bit for
 Writing is atomic: a new checkpoint is written to ``checkpoint.tmp/`` and only then replaces ``checkpoint/``, whose
 previous content becomes ``checkpoint.prev/``; at most these two are kept. Reading checks the format version, the
 run's settings and the checksums, and falls back from the newest to the previous checkpoint, then to none.
+
+A checkpoint is as large as its replay buffer (over 100 MB per 50,000 MuJoCo steps), too large to move to another
+machine or keep in a repository. :func:`write_portable` makes a **portable** copy, ``checkpoint.portable/``, that
+holds the model, the env's state and only the buffer's actions (tens of bytes a step): the run's env, seeded as the
+run seeded it, steps through those actions again and rebuilds every transition of the buffer
+(:func:`replay_buffer`), bit for bit on the same machine (each array is checked against a checksum taken when the
+copy was made). On another machine the env's arithmetic may round otherwise; a difference is then reported, and the
+run goes on from the transitions as replayed there. Only a buffer that has not wrapped can be replayed.
 """
 
 from __future__ import annotations
@@ -35,7 +43,9 @@ from sb3_adama.version import __version__
 
 # Bumped whenever what a checkpoint holds, or how, changes: older checkpoints are then refused (the run starts again).
 CHECKPOINT_FORMAT = 1
-NAMES = ("checkpoint", "checkpoint.prev")
+# A portable checkpoint (its buffer replayed from its actions) has its own format number: older versions refuse it.
+PORTABLE_FORMAT = 2
+NAMES = ("checkpoint", "checkpoint.prev", "checkpoint.portable")
 
 
 class ReplayableEnv(gym.Wrapper):
@@ -160,6 +170,11 @@ class Checkpoint:
     def num_timesteps(self) -> int:
         return int(self.state["num_timesteps"])
 
+    @property
+    def portable(self) -> bool:
+        """Whether its replay buffer is to be replayed from its actions (:func:`write_portable`)."""
+        return self.state.get("format") == PORTABLE_FORMAT
+
 
 def write_checkpoint(run_dir: pathlib.Path, model: Any, env: VecEnv, record: dict[str, Any], settings: Any) -> None:
     """
@@ -194,9 +209,10 @@ def write_checkpoint(run_dir: pathlib.Path, model: Any, env: VecEnv, record: dic
     tmp.rename(current)
 
 
-def check_checkpoint(path: pathlib.Path, settings: Any) -> Checkpoint:
+def check_checkpoint(path: pathlib.Path, settings: Any = None, check_settings: bool = True) -> Checkpoint:
     """
-    :return: the checkpoint in ``path`` if it is complete, of this format and these settings
+    :return: the checkpoint in ``path`` if it is complete, of this format and these settings (unless not
+        ``check_settings``)
     :raises ValueError: why it cannot be used
     """
     state_file = path / "state.json"
@@ -206,12 +222,12 @@ def check_checkpoint(path: pathlib.Path, settings: Any) -> Checkpoint:
         state = json.loads(state_file.read_text())
     except (OSError, json.JSONDecodeError) as error:
         raise ValueError(f"its state.json is unreadable ({error})") from None
-    if state.get("format") != CHECKPOINT_FORMAT:
+    if state.get("format") not in (CHECKPOINT_FORMAT, PORTABLE_FORMAT):
         raise ValueError(
             f"it has checkpoint format {state.get('format')!r} (sb3-adama {state.get('sb3_adama')}), this version "
-            f"of sb3-adama reads format {CHECKPOINT_FORMAT}"
+            f"of sb3-adama reads formats {CHECKPOINT_FORMAT} and {PORTABLE_FORMAT}"
         )
-    if state.get("settings") != settings:
+    if check_settings and state.get("settings") != settings:
         stored, current = state.get("settings") or {}, settings
         keys = sorted(key for key in set(stored) | set(current) if stored.get(key) != current.get(key))
         raise ValueError(f"it was written with other settings ({', '.join(keys)})")
@@ -240,6 +256,112 @@ def find_checkpoint(run_dir: pathlib.Path, settings: Any) -> tuple[Checkpoint | 
     return None, reasons
 
 
+def _digests(arrays: dict[str, np.ndarray]) -> dict[str, str]:
+    """A checksum of each array's values (its bytes, C order)."""
+    return {name: hashlib.sha256(np.ascontiguousarray(value).tobytes()).hexdigest() for name, value in arrays.items()}
+
+
+def write_portable(run_dir: pathlib.Path) -> pathlib.Path:
+    """
+    Write ``run_dir/checkpoint.portable/`` from the run's newest complete checkpoint: its model, env state and
+    record, with the replay buffer's actions in place of the buffer and a checksum of each of the buffer's arrays.
+
+    :return: the portable checkpoint's folder
+    :raises ValueError: no complete checkpoint, an env that is not replayable, or a buffer that has wrapped
+    """
+    checkpoint, reasons = None, []
+    for name in NAMES[:2]:
+        if (run_dir / name).exists():
+            try:
+                checkpoint = check_checkpoint(run_dir / name, check_settings=False)
+                break
+            except ValueError as error:
+                reasons.append(f"{name}/: {error}")
+    if checkpoint is None:
+        raise ValueError(
+            f"{run_dir} has no complete checkpoint to make portable" + (f" ({'; '.join(reasons)})" if reasons else "")
+        )
+    if "replay" not in _read_pickle(checkpoint.path / "env.pkl"):
+        raise ValueError(f"{run_dir}: its env is pickled whole, not replayable: its checkpoint cannot be made portable")
+    with np.load(checkpoint.path / "buffer.npz", allow_pickle=False) as saved:
+        meta = json.loads(str(saved["__meta__"]))
+        if meta["full"]:
+            raise ValueError(
+                f"{run_dir}: its replay buffer has wrapped (its first transitions are gone), so it cannot be replayed "
+                "from the start: the checkpoint cannot be made portable"
+            )
+        arrays = {name: saved[name] for name in saved.files if name != "__meta__"}
+    tmp = run_dir / "checkpoint.portable.tmp"
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir()
+    for name in ("model.zip", "env.pkl"):
+        shutil.copy2(checkpoint.path / name, tmp / name)
+    with (tmp / "actions.npz").open("wb") as file:
+        np.savez_compressed(file, actions=arrays["actions"])
+    state = dict(checkpoint.state, format=PORTABLE_FORMAT, sb3_adama=__version__)
+    state["files"] = {name: _sha256(tmp / name) for name in ("model.zip", "env.pkl", "actions.npz")}
+    state["buffer"] = {"pos": int(meta["pos"]), "size": int(meta["size"]), "arrays": _digests(arrays)}
+    (tmp / "state.json").write_text(json.dumps(state))
+    target = run_dir / NAMES[2]
+    shutil.rmtree(target, ignore_errors=True)
+    tmp.rename(target)
+    return target
+
+
+def replay_buffer(model: Any, env: VecEnv, checkpoint: Checkpoint, seed: int) -> list[str]:
+    """
+    Rebuild ``model``'s replay buffer from a portable checkpoint's actions by stepping ``env``, a new env of the
+    run made and seeded as the run made and seeded its own, which ends in the state the checkpoint's env was in.
+    The transitions are stored as training stored them (SB3's ``_store_transition``: the final observation of an
+    episode, truncations bootstrapped); the model's counters are left as they were saved.
+
+    :return: the buffer's arrays that differ from the recorded ones (empty when the replay is exact)
+    """
+    from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+
+    with np.load(checkpoint.path / "actions.npz", allow_pickle=False) as saved:
+        actions = saved["actions"]
+    buffer = model.replay_buffer
+    expected = checkpoint.state["buffer"]
+    if expected["size"] != buffer.buffer_size:
+        raise ValueError(
+            f"the checkpoint's replay buffer holds {expected['size']} transitions, the run's {buffer.buffer_size}"
+        )
+    env.seed(seed)
+    model._last_obs = env.reset()
+    model._last_original_obs = model._last_obs
+    for buffer_action in actions:
+        new_obs, rewards, dones, infos = env.step(model.policy.unscale_action(buffer_action))
+        OffPolicyAlgorithm._store_transition(model, buffer, buffer_action, new_obs, rewards, dones, infos)
+    if buffer.pos != expected["pos"] or buffer.full:
+        raise ValueError(f"the replay stored {buffer.pos} transitions, the checkpoint's buffer {expected['pos']}")
+    digests = _digests({name: value[: buffer.pos] for name, value in _buffer_arrays(buffer).items()})
+    differ = sorted(name for name, digest in expected["arrays"].items() if digests.get(name) != digest)
+    recorded = _read_pickle(checkpoint.path / "env.pkl")["replay"]
+    if not _same_replay_states(env_state(env)["replay"], recorded):
+        differ.append("the env's state")
+    return differ
+
+
+def _same_replay_states(first: list[dict[str, Any]], second: list[dict[str, Any]]) -> bool:
+    """Whether two lists of :meth:`ReplayableEnv.replay_state` are the same (seeds, generators, actions)."""
+    if len(first) != len(second):
+        return False
+    for a, b in zip(first, second):
+        if a["generator"] != b["generator"] or a["episode_seed"] != b["episode_seed"]:
+            return False
+        if len(a["actions"]) != len(b["actions"]):
+            return False
+        if not all(np.array_equal(x, y) for x, y in zip(a["actions"], b["actions"])):
+            return False
+    return True
+
+
+def _read_pickle(path: pathlib.Path) -> Any:
+    with path.open("rb") as file:
+        return cloudpickle.load(file)
+
+
 def remove_checkpoints(run_dir: pathlib.Path) -> None:
-    for name in (*NAMES, "checkpoint.tmp"):
+    for name in (*NAMES, "checkpoint.tmp", "checkpoint.portable.tmp"):
         shutil.rmtree(run_dir / name, ignore_errors=True)

@@ -10,7 +10,9 @@ A run lives in ``OUTPUT/<algo>/<env>/<method>/seed_<k>/``:
 - ``progress.json``: at every evaluation, the env steps done, steps per second, the latest evaluation return and
   an estimate of the time left
 - ``checkpoint/`` (and ``checkpoint.prev/``) while it trains: every ``checkpoint_freq`` env steps, everything to
-  continue from (:mod:`sb3_adama.experiments.checkpoints`); removed once the run is finished
+  continue from (:mod:`sb3_adama.experiments.checkpoints`); removed once the run is finished; and
+  ``checkpoint.portable/`` where ``python -m sb3_adama.experiments portable`` made one: a small copy that another
+  machine continues from (its replay buffer rebuilt from the recorded actions)
 - ``model.zip``: the final model
 - ``done.json``: its summary, written last: a run with it is finished and never trained again; a run folder
   without it is an interrupted run: when the command runs again it continues from its last good checkpoint (and
@@ -49,6 +51,7 @@ from sb3_adama.experiments.checkpoints import (
     find_checkpoint,
     load_buffer,
     remove_checkpoints,
+    replay_buffer,
     restore_env,
     write_checkpoint,
 )
@@ -233,6 +236,20 @@ def _train(spec: RunSpec, report: Callable[[int, float | None], None] | None) ->
 
     if checkpoint is None:
         model = _new_model(spec, env, spec.device, str(spec.path / "tb") if spec.tensorboard else None)
+    elif checkpoint.portable:
+        # The buffer is rebuilt by stepping the new env through the recorded actions, which also puts the env where
+        # the checkpoint's was.
+        model = algorithm_class(spec.algo).load(
+            checkpoint.path / "model.zip", env=env, device=spec.device, force_reset=False
+        )
+        differ = replay_buffer(model, env, checkpoint, spec.seed)
+        if differ:
+            print(
+                f"{spec.name}: the replayed transitions differ from the recorded ones ({', '.join(differ)}): this "
+                "machine rounds the env's arithmetic otherwise. Training goes on from the replayed ones, no longer "
+                "bit for bit the run that was checkpointed.",
+                file=sys.stderr,
+            )
     else:
         env = restore_env(env, _read_pickle(checkpoint.path / "env.pkl"))
         model = algorithm_class(spec.algo).load(
