@@ -85,6 +85,33 @@ def register() -> None:
         utils.ALGOS[name] = algorithm
         hyperparams_opt.HYPERPARAMS_SAMPLER[name] = sample_lr_controller_params
         hyperparams_opt.HYPERPARAMS_CONVERTER[name] = convert_lr_controller_params
+    _save_final_models_as_zip()
+
+
+def _save_final_models_as_zip() -> None:
+    """
+    rl-zoo saves the final model as ``<run>/<env name>`` and lets SB3 add ``.zip``, which SB3 does only to a name
+    without a suffix: an env named by its module (``mpe2.simple_spread_v4``, whose "suffix" is ``.simple_spread_v4``)
+    got a model file without ``.zip`` beside rl-zoo's folder of the same name (SB3 then wrote ``..._2``), which
+    ``enjoy`` does not find. The final model is saved as ``<env name>.zip``, the file ``enjoy`` looks for.
+    """
+    from rl_zoo3.exp_manager import ExperimentManager
+
+    original = ExperimentManager.save_trained_model
+    if getattr(original, "_sb3_adama", False):
+        return
+
+    def save_trained_model(self: Any, model: Any) -> None:
+        model.save(f"{self.save_path}/{self.env_name}.zip")
+        # The rest of rl-zoo's method (replay buffer, VecNormalize statistics), its own model.save made a no-op.
+        model.save = lambda *args, **kwargs: None
+        try:
+            original(self, model)
+        finally:
+            del model.save
+
+    save_trained_model._sb3_adama = True  # type: ignore[attr-defined]
+    ExperimentManager.save_trained_model = save_trained_model
 
 
 def _configured_controller(trial: Any) -> tuple[str, dict[str, Any]]:

@@ -12,6 +12,7 @@ import optuna
 import pytest
 import torch as th
 import yaml
+from toy_envs import installed_simple_spread
 
 import sb3_adama
 from sb3_adama import DOP, MADDPG, AdaMa, FixedLR
@@ -260,3 +261,24 @@ def test_train_finds_an_entry_by_another_name_and_evaluates_on_the_entrys_env_kw
     )  # fmt: skip
     evaluations = np.load(tmp_path / "logs" / "maddpg" / "sb3_adama-GoingTogether-v0_1" / "evaluations.npz")
     assert evaluations["ep_lengths"].tolist() == [[5, 5], [5, 5]]
+
+
+def test_an_env_named_by_its_module_trains_and_is_replayed_by_enjoy(tmp_path):
+    # The README's fourth form of env name: a module path, whose dot SB3 took for a file suffix (no .zip added).
+    spread = installed_simple_spread()
+    conf = tmp_path / "spread.yml"
+    conf.write_text(yaml.safe_dump({spread: {
+        "n_timesteps": 300, "policy": "MlpPolicy", "learning_starts": 100, "batch_size": 16,
+        "env_kwargs": {"N": 2, "continuous_actions": True, "max_cycles": 10},
+    }}))  # fmt: skip
+    run_cli(
+        "train", "--algo", "maddpg", "--env", spread, "--conf-file", str(conf), "--eval-freq", "200",
+        "--eval-episodes", "2", "-f", "logs", "--seed", "0", "--no-progress", cwd=tmp_path,
+    )  # fmt: skip
+    run = tmp_path / "logs" / "maddpg" / f"{spread}_1"
+    assert (run / f"{spread}.zip").is_file() and not (run / f"{spread}_2").exists()
+    out = run_cli(
+        "enjoy", "--algo", "maddpg", "--env", spread, "-f", "logs", "--no-render", "-n", "20", "--no-progress",
+        "--env-kwargs", "N:2", "continuous_actions:True", "max_cycles:10", cwd=tmp_path,
+    )  # fmt: skip
+    assert "Episodes" in out
