@@ -272,3 +272,22 @@ def test_predict_of_an_observation_dict_gives_each_agent_an_action_of_its_own_sh
     assert all(np.array_equal(again[agent], actions[agent]) for agent in actions)
     # Flat actions keep the layout's format of before (no action_shapes key).
     assert "action_shapes" not in make_toy_env().agent_layout
+
+
+@pytest.mark.parametrize("names", [[1, 0], [0, "b"]])
+def test_agents_named_by_integers_or_by_mixed_types_train_and_act_through_predicts_dict(names):
+    # PettingZoo allows any hashable agent name; the saved layout keeps them as text.
+    from toy_envs import ToyTeamEnv
+
+    from sb3_adama import MADDPG
+
+    env = ToyTeamEnv(obs_sizes=[3, 5], action_sizes=[1, 2])
+    env.possible_agents = list(names)
+    model = MADDPG("MlpPolicy", env, learning_starts=8, batch_size=8, seed=0)
+    model.learn(30)
+    observations, _ = env.reset(seed=0)
+    actions, _ = model.predict(observations, deterministic=True)
+    assert list(actions) == names and [actions[agent].shape for agent in names] == [(1,), (2,)]
+    joint = np.concatenate([observations[agent] for agent in names])[None]
+    np.testing.assert_array_equal(np.concatenate([actions[a] for a in names]), model.predict(joint, True)[0][0])
+    env.step(actions)

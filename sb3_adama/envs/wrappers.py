@@ -216,7 +216,7 @@ class JointActionWrapper(gym.Env):
         super().reset(seed=seed)
         observations, infos = self.parallel_env.reset(seed=seed, options=options)
         live = list(getattr(self.parallel_env, "agents", self.agents))
-        if sorted(live) != sorted(self.agents):
+        if len(live) != len(self.agents) or set(live) != set(self.agents):  # names need not be of one sortable type
             raise ValueError(
                 f"The env started an episode with agents {live}, not its possible_agents {self.agents}. "
                 "JointActionWrapper needs a fixed set of agents for the whole episode."

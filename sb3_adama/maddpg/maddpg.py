@@ -456,15 +456,18 @@ class MADDPG(OffPolicyAlgorithm):
             return super().predict(observation, state, episode_start, deterministic)
         layout = self.policy.agent_layout
         agents, obs_slices = layout["agents"], layout["obs_slices"]
-        if set(observation) != set(agents):
+        # The layout keeps agents' names as text (a saved model is JSON): the env's own keys (PettingZoo allows any
+        # hashable, e.g. integers) are matched by their text, and the actions are keyed by them.
+        keys = {str(key): key for key in observation}
+        if len(keys) != len(observation) or set(keys) != set(agents):
             raise ValueError(
-                f"predict got a dict of observations for {sorted(observation)}, but the model's agents are {agents}: "
+                f"predict got a dict of observations for {sorted(keys)}, but the model's agents are {agents}: "
                 "give one observation per agent (a PettingZoo parallel env's observation dict), or the joint "
                 "observation as one array."
             )
         joint = np.zeros(self.observation_space.shape, dtype=np.float32)
         for agent, (start, stop) in zip(agents, obs_slices):
-            own = np.asarray(observation[agent], dtype=np.float32).reshape(-1)
+            own = np.asarray(observation[keys[agent]], dtype=np.float32).reshape(-1)
             if own.size != stop - start:
                 raise ValueError(
                     f"The observation of agent {agent!r} has {own.size} values, the model's actor for it reads "
@@ -474,7 +477,7 @@ class MADDPG(OffPolicyAlgorithm):
         actions, state = super().predict(joint, state, episode_start, deterministic)
         shapes = layout.get("action_shapes") or [[stop - start] for start, stop in layout["action_slices"]]
         return {
-            agent: actions[start:stop].reshape(shape)
+            keys[agent]: actions[start:stop].reshape(shape)
             for agent, (start, stop), shape in zip(agents, layout["action_slices"], shapes)
         }, state
 
