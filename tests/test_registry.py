@@ -66,6 +66,16 @@ def test_a_registry_id_without_a_registry_is_found_as_its_module(monkeypatch):
 
 
 @pytest.mark.skipif(not HAS_REGISTRY, reason=NO_REGISTRY)
+def test_a_top_level_module_with_parallel_env_is_an_env_too(tmp_path, monkeypatch):
+    # "the import path of a module" includes a module of the user's own at the top level (no package).
+    (tmp_path / "my_team_env.py").write_text("from toy_envs import ToyTeamEnv as parallel_env\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    assert resolve_env_id("my_team_env") == "my_team_env" and env_kind("my_team_env") == "module"
+    assert make_env("my_team_env", 1, 0, {}).observation_space.shape == (8,)
+    with pytest.raises(UnknownEnvError):
+        resolve_env_id("json")  # a module, but without parallel_env
+
+
 def test_a_name_that_is_both_ids_is_the_gymnasium_env():
     name = "sb3_adama_tests/clash-v0"
     gym.register(id=name, entry_point=lambda: JointActionWrapper(ToyTeamEnv(n_agents=3)))

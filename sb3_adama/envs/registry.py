@@ -87,7 +87,7 @@ def _registry_id(name: str) -> str | None:
 
 
 def _module_with_parallel_env(path: str) -> Any | None:
-    if not re.fullmatch(r"[A-Za-z_][\w]*(\.[A-Za-z_][\w]*)+", path):
+    if not re.fullmatch(r"[A-Za-z_][\w]*(\.[A-Za-z_][\w]*)*", path):  # a module's import path, top level too
         return None
     try:
         exists = importlib.util.find_spec(path.split(".")[0]) is not None and importlib.util.find_spec(path) is not None
