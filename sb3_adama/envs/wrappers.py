@@ -198,9 +198,11 @@ class JointActionWrapper(gym.Env):
         except KeyError:
             missing = [agent for agent in self.agents if agent not in observations]
             raise ValueError(
-                f"Agents {missing} have no observation: the agent set changed during the episode. "
-                "JointActionWrapper needs every agent present until the episode ends; wrap the env so that "
-                "finished agents keep acting (or end the episode for all agents at once)."
+                f"Agents {missing} have no observation: the agent set changed during the episode, or the env left "
+                "the final observation of an agent whose episode ended at this step out (PettingZoo's parallel API "
+                "returns one for every agent that acted in the step). JointActionWrapper needs every agent present "
+                "until the episode ends; wrap the env so that finished agents keep acting (or end the episode for "
+                "all agents at once), and give every agent's final observation."
             ) from None
         if self.append_state:
             state = np.ravel(self.parallel_env.state())

@@ -203,7 +203,7 @@ class MADDPG(OffPolicyAlgorithm):
         ):
             raise ValueError(
                 f"learning_rate must be a positive float (the rate budget l handed to the lr_controller), got "
-                f"{learning_rate!r}. MADDPG's rates come from its lr_controller, not from a schedule."
+                f"{learning_rate!r}. {type(self).__name__}'s rates come from its lr_controller, not from a schedule."
             )
         # Unchecked, batch_size=0 trains on NaN losses and gamma="abc" fails only at the first gradient step.
         batch_size = _count(batch_size, "batch_size", 1, "transitions per gradient step")
