@@ -5,12 +5,12 @@
 
 For each robot (2x3 HalfCheetah, 4x2 Ant) and algorithm, a model of the learning configs
 (``zoo_configs/<algo>_mujoco.yml``, through ``learning_kwargs``) on the runner's replayable env collects ``--steps``
-env steps, then the runner's checkpoint of it is written (learning starts 50 steps before it: the buffer fills
-with random actions, and the optimizers have states to save; a checkpoint's size does not depend on how far the
-weights have learnt). Then, side by side: the sizes on disk of ``checkpoint/`` and ``checkpoint.portable/`` (``python -m sb3_adama.experiments portable``) and their bytes
-per env step (the model's share does not grow with the steps, the buffer's does), the seconds to make the portable
-copy, and the seconds per env step to rebuild the buffer from it (``replay_buffer``), with whether the rebuilt
-buffer is the checkpoint's bit for bit.
+env steps, then the runner's checkpoint of it is written (learning starts 50 steps before it: the buffer fills with
+random actions, and the optimizers have states to save; a checkpoint's size does not depend on how far the weights
+have learnt). Then, side by side: the sizes on disk of ``checkpoint/`` and ``checkpoint.portable/`` (``python -m
+sb3_adama.experiments portable``) and their bytes per env step (the model's share does not grow with the steps, the
+buffer's does), the seconds to make the portable copy, and the seconds per env step to rebuild the buffer from it
+(``replay_buffer``), with whether the rebuilt buffer is the checkpoint's bit for bit.
 """
 
 from __future__ import annotations

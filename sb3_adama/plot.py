@@ -271,9 +271,10 @@ def write_scalar_digest(
 ) -> pathlib.Path | None:
     """
     Write ``run_dir/scalars.csv``, the run's tensorboard scalars of ``prefixes`` averaged over ``points`` equal bins
-    per tag (as the figures bin them: at ``--points`` up to ``points`` they are drawn the same from it), a few hundred
-    kilobytes that can be kept where the logs cannot. :func:`read_scalars` reads it for a run folder without
-    tensorboard logs. Nothing is written for a run without such scalars.
+    per tag (as the figures bin them: at ``--points`` equal to ``points`` they are drawn the same from it, at fewer
+    from means of its bins, nearly the same), a few hundred kilobytes that can be kept where the logs cannot.
+    :func:`read_scalars` reads it for a run folder without tensorboard logs. Nothing is written for a run without
+    such scalars.
 
     :return: the file written, or ``None``
     """

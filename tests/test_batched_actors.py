@@ -90,6 +90,8 @@ def test_the_batched_weights_follow_every_change_of_the_actors(tmp_path):
     policy.actors[0].mu[-2].bias.data.copy_(th.full_like(policy.actors[0].mu[-2].bias, 3.0))
     th.nn.init.normal_(policy.actors[1].mu[0].weight.data)
     assert th.allclose(policy.act(obs), loop_actions(policy, obs), atol=1e-6)
+    policy.actors[0].mu[0].weight = th.nn.Parameter(th.zeros_like(policy.actors[0].mu[0].weight))  # a new object
+    assert th.allclose(policy.act(obs), loop_actions(policy, obs), atol=1e-6)
     np.testing.assert_allclose(
         model.predict(obs.numpy(), deterministic=True)[0],
         model.policy.unscale_action(loop_actions(policy, obs).numpy()),

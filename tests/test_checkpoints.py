@@ -17,7 +17,7 @@ from toy_envs import installed_simple_spread
 
 from sb3_adama import MADDPG
 from sb3_adama.envs.registry import resolve_env_id
-from sb3_adama.experiments.checkpoints import CHECKPOINT_FORMAT
+from sb3_adama.experiments.checkpoints import CHECKPOINT_FORMAT, PORTABLE_FORMAT
 from sb3_adama.experiments.runner import plan_runs, run_one
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
@@ -163,11 +163,16 @@ def test_partial_and_other_format_checkpoints_are_passed_over_and_the_run_starts
     (spec.path / "checkpoint" / "state.json").unlink()  # stopped while writing it
     state_file = spec.path / "checkpoint.prev" / "state.json"
     state = json.loads(state_file.read_text())
-    state_file.write_text(json.dumps({**state, "format": CHECKPOINT_FORMAT + 1, "sb3_adama": "9.9"}))
+    unknown = max(CHECKPOINT_FORMAT, PORTABLE_FORMAT) + 1
+    state_file.write_text(json.dumps({**state, "format": unknown, "sb3_adama": "9.9"}))
+    # A portable checkpoint's number on a checkpoint that is not one is passed over too.
+    (spec.path / "checkpoint.portable").mkdir()
+    (spec.path / "checkpoint.portable" / "state.json").write_text(json.dumps({**state, "format": PORTABLE_FORMAT}))
     run_one(spec)
     err = capsys.readouterr().err
     assert "checkpoint/ cannot be used: it is incomplete" in err
-    assert f"checkpoint.prev/ cannot be used: it has checkpoint format {CHECKPOINT_FORMAT + 1}" in err
+    assert f"checkpoint.prev/ cannot be used: it has checkpoint format {unknown}" in err
+    assert f"checkpoint.portable/ cannot be used: its state.json does not describe a format {PORTABLE_FORMAT}" in err
     assert "starting again from scratch" in err
     assert_same(spec, reference)
 
@@ -307,3 +312,19 @@ def test_checkpoints_that_cannot_be_made_portable_are_named_and_left_alone(tmp_p
     assert not (spec.path / "checkpoint.portable").exists() and (spec.path / "checkpoint").exists()
     with pytest.raises(SystemExit):
         main(["portable", str(tmp_path / "no such folder")])
+
+
+def test_a_checkpoint_replaced_while_it_is_made_portable_is_refused(tmp_path, monkeypatch):
+    # A training process may write its next checkpoint while `portable` reads the last one: the copy must be of one
+    # checkpoint, so files that are not the ones its state.json describes are refused (and no stale copy is left).
+    from sb3_adama.experiments import checkpoints
+
+    spec = interrupted(installed_simple_spread(), tmp_path, steps=900)  # checkpoint/ at 800, checkpoint.prev/ at 400
+    previous = checkpoints.check_checkpoint(spec.path / "checkpoint.prev", check_settings=False)
+    checkpoints.write_portable(spec.path)
+    monkeypatch.setattr(
+        checkpoints, "check_checkpoint", lambda path, **kwargs: checkpoints.Checkpoint(path, previous.state)
+    )
+    with pytest.raises(ValueError, match="changed while it was read"):
+        checkpoints.write_portable(spec.path)
+    assert not (spec.path / "checkpoint.portable").exists() and not (spec.path / "checkpoint.portable.tmp").exists()

@@ -74,6 +74,10 @@ def test_a_top_level_module_with_parallel_env_is_an_env_too(tmp_path, monkeypatc
     assert make_env("my_team_env", 1, 0, {}).observation_space.shape == (8,)
     with pytest.raises(UnknownEnvError):
         resolve_env_id("json")  # a module, but without parallel_env
+    # A script that happens to be named like the env asked for is not run to find out.
+    (tmp_path / "train_script.py").write_text("raise SystemExit('ran')\n")
+    with pytest.raises(UnknownEnvError):
+        resolve_env_id("train_script")
 
 
 def test_a_name_that_is_both_ids_is_the_gymnasium_env():

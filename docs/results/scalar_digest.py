@@ -33,7 +33,7 @@ from contributions import run_phase_stats  # noqa: E402
 
 EPSILONS = (0.05, 0.1)
 # What the tables and figures read, carried whole with an unfinished run.
-CARRIED_TAGS = ("lr/critic", "lr/actor_norm", "lr/actor_direction/", "adama/m", "adama/critic_contribution")
+CARRIED_TAGS = ("lr/", "adama/")  # the digest's own (write_scalar_digest)
 
 
 def digest(run_dir: pathlib.Path) -> bool:

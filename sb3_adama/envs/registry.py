@@ -95,6 +95,10 @@ def _module_with_parallel_env(path: str) -> Any | None:
         return None
     if not exists:
         return None
+    if "." not in path and not _defines_parallel_env(path):
+        # A single word is often a typo or a script in the current folder (`train`, `setup`): not imported, so not
+        # run, unless its source defines parallel_env.
+        return None
     try:
         module = importlib.import_module(path)
     except ImportError as error:
@@ -104,6 +108,16 @@ def _module_with_parallel_env(path: str) -> Any | None:
             "with the installed PettingZoo (the versions scripts/setup_env.sh installs are tested together)."
         ) from error
     return module if callable(getattr(module, "parallel_env", None)) else None
+
+
+def _defines_parallel_env(path: str) -> bool:
+    """Whether the top-level module ``path``'s source (found, not imported) names ``parallel_env``."""
+    spec = importlib.util.find_spec(path)
+    try:
+        source = spec.loader.get_source(path) if spec is not None and spec.loader is not None else None
+    except (ImportError, OSError, AttributeError):
+        return False
+    return source is not None and "parallel_env" in source
 
 
 def _namespace_module(name: str) -> str | None:

@@ -220,7 +220,7 @@ def _portable(args: argparse.Namespace) -> int:
             try:
                 print(f"{write_portable(run_dir)}", file=sys.stderr)
                 made += 1
-            except (ValueError, OSError) as error:  # OSError: a checkpoint replaced while it was read
+            except Exception as error:  # noqa: BLE001  (one unreadable checkpoint must not stop the others)
                 print(f"left as it is: {error}", file=sys.stderr)
                 refused += 1
     print(f"portable: {made} checkpoint(s) made portable, {refused} left as they were", file=sys.stderr)

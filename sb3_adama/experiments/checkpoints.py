@@ -231,7 +231,11 @@ def check_checkpoint(path: pathlib.Path, settings: Any = None, check_settings: b
         stored, current = state.get("settings") or {}, settings
         keys = sorted(key for key in set(stored) | set(current) if stored.get(key) != current.get(key))
         raise ValueError(f"it was written with other settings ({', '.join(keys)})")
-    for name, digest in state.get("files", {}).items():
+    needed = ("model.zip", "env.pkl", "actions.npz" if state["format"] == PORTABLE_FORMAT else "buffer.npz")
+    files = state.get("files", {})
+    if any(name not in files for name in needed) or (state["format"] == PORTABLE_FORMAT and "buffer" not in state):
+        raise ValueError(f"its state.json does not describe a format {state['format']} checkpoint")
+    for name, digest in files.items():
         if not (path / name).is_file() or _sha256(path / name) != digest:
             raise ValueError(f"its {name} is missing or corrupt (checksum mismatch)")
     return Checkpoint(path, state)
@@ -281,28 +285,41 @@ def write_portable(run_dir: pathlib.Path) -> pathlib.Path:
         raise ValueError(
             f"{run_dir} has no complete checkpoint to make portable" + (f" ({'; '.join(reasons)})" if reasons else "")
         )
-    if "replay" not in _read_pickle(checkpoint.path / "env.pkl"):
-        raise ValueError(f"{run_dir}: its env is pickled whole, not replayable: its checkpoint cannot be made portable")
-    with np.load(checkpoint.path / "buffer.npz", allow_pickle=False) as saved:
-        meta = json.loads(str(saved["__meta__"]))
-        if meta["full"]:
-            raise ValueError(
-                f"{run_dir}: its replay buffer has wrapped (its first transitions are gone), so it cannot be replayed "
-                "from the start: the checkpoint cannot be made portable"
-            )
-        arrays = {name: saved[name] for name in saved.files if name != "__meta__"}
+    target = run_dir / NAMES[2]
     tmp = run_dir / "checkpoint.portable.tmp"
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir()
-    for name in ("model.zip", "env.pkl"):
-        shutil.copy2(checkpoint.path / name, tmp / name)
+    try:
+        # Copied first, then checked against the checkpoint's own checksums: a training process may replace the
+        # checkpoint meanwhile (checkpoint/ becoming checkpoint.prev/), and the copy must be of one checkpoint.
+        for name in ("model.zip", "env.pkl", "buffer.npz"):
+            shutil.copy2(checkpoint.path / name, tmp / name)
+            if _sha256(tmp / name) != checkpoint.state["files"][name]:
+                raise ValueError(f"{run_dir}: its checkpoint changed while it was read: run the command again")
+        if "replay" not in _read_pickle(tmp / "env.pkl"):
+            raise ValueError(
+                f"{run_dir}: its env is pickled whole, not replayable: its checkpoint cannot be made portable"
+            )
+        with np.load(tmp / "buffer.npz", allow_pickle=False) as saved:
+            meta = json.loads(str(saved["__meta__"]))
+            if meta["full"]:
+                raise ValueError(
+                    f"{run_dir}: its replay buffer has wrapped (its first transitions are gone), so it cannot be "
+                    "replayed from the start: the checkpoint cannot be made portable"
+                )
+            arrays = {name: saved[name] for name in saved.files if name != "__meta__"}
+    except Exception:
+        shutil.rmtree(tmp, ignore_errors=True)
+        # An older portable copy would carry the run on from an older step without a word: it goes too.
+        shutil.rmtree(target, ignore_errors=True)
+        raise
+    (tmp / "buffer.npz").unlink()
     with (tmp / "actions.npz").open("wb") as file:
         np.savez_compressed(file, actions=arrays["actions"])
     state = dict(checkpoint.state, format=PORTABLE_FORMAT, sb3_adama=__version__)
     state["files"] = {name: _sha256(tmp / name) for name in ("model.zip", "env.pkl", "actions.npz")}
     state["buffer"] = {"pos": int(meta["pos"]), "size": int(meta["size"]), "arrays": _digests(arrays)}
     (tmp / "state.json").write_text(json.dumps(state))
-    target = run_dir / NAMES[2]
     shutil.rmtree(target, ignore_errors=True)
     tmp.rename(target)
     return target
@@ -327,12 +344,17 @@ def replay_buffer(model: Any, env: VecEnv, checkpoint: Checkpoint, seed: int) ->
         raise ValueError(
             f"the checkpoint's replay buffer holds {expected['size']} transitions, the run's {buffer.buffer_size}"
         )
+    # An env (or wrapper) that draws from numpy's or torch's global generators would move them: they are put back
+    # as the checkpoint left them (the model's own are in its random state too).
+    random_state = model._get_random_state() if hasattr(model, "_get_random_state") else None
     env.seed(seed)
     model._last_obs = env.reset()
     model._last_original_obs = model._last_obs
     for buffer_action in actions:
         new_obs, rewards, dones, infos = env.step(model.policy.unscale_action(buffer_action))
         OffPolicyAlgorithm._store_transition(model, buffer, buffer_action, new_obs, rewards, dones, infos)
+    if random_state is not None:
+        model._set_random_state(random_state)
     if buffer.pos != expected["pos"] or buffer.full:
         raise ValueError(f"the replay stored {buffer.pos} transitions, the checkpoint's buffer {expected['pos']}")
     digests = _digests({name: value[: buffer.pos] for name, value in _buffer_arrays(buffer).items()})

@@ -234,13 +234,15 @@ def _train(spec: RunSpec, report: Callable[[int, float | None], None] | None) ->
     eval_env = _make_env(spec, spec.eval_episodes if is_mpe(spec.env_id) else 1, EVAL_SEED)
     from sb3_adama.common.callbacks import LearningRateLogger
 
+    # The run's own folder, also for a run continued in another place (a model keeps the path it was made with).
+    tb_log = str(spec.path / "tb") if spec.tensorboard else None
     if checkpoint is None:
-        model = _new_model(spec, env, spec.device, str(spec.path / "tb") if spec.tensorboard else None)
+        model = _new_model(spec, env, spec.device, tb_log)
     elif checkpoint.portable:
         # The buffer is rebuilt by stepping the new env through the recorded actions, which also puts the env where
         # the checkpoint's was.
         model = algorithm_class(spec.algo).load(
-            checkpoint.path / "model.zip", env=env, device=spec.device, force_reset=False
+            checkpoint.path / "model.zip", env=env, device=spec.device, force_reset=False, tensorboard_log=tb_log
         )
         differ = replay_buffer(model, env, checkpoint, spec.seed)
         if differ:
@@ -253,7 +255,7 @@ def _train(spec: RunSpec, report: Callable[[int, float | None], None] | None) ->
     else:
         env = restore_env(env, _read_pickle(checkpoint.path / "env.pkl"))
         model = algorithm_class(spec.algo).load(
-            checkpoint.path / "model.zip", env=env, device=spec.device, force_reset=False
+            checkpoint.path / "model.zip", env=env, device=spec.device, force_reset=False, tensorboard_log=tb_log
         )
         load_buffer(model.replay_buffer, checkpoint.path / "buffer.npz")
     record = checkpoint.state["record"] if checkpoint is not None else None

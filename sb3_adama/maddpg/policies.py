@@ -158,6 +158,7 @@ class BatchedActors:
         self._key: tuple | None = None
         self._modules: tuple = ()
         self._params: list[th.Tensor] = []
+        self._linears: list[nn.Linear] = []
 
     @staticmethod
     def supports(actors: nn.ModuleList) -> bool:
@@ -175,13 +176,16 @@ class BatchedActors:
         return bool(kinds) and all(kind == kinds[0] for kind in kinds)
 
     def _layout_key(self) -> tuple:
-        # Which modules, then each parameter's storage, type and shape (to() and a new .data swap the storage; the
-        # values are copied at every call). Cheap: no walk over the module tree per call.
+        # Which modules, which parameter objects the linear layers hold (layer.weight = nn.Parameter(...)), then
+        # each parameter's storage, type and shape (to() and a new .data swap the storage; the values are copied at
+        # every call). Cheap: no walk over the module tree per call.
         modules = tuple(map(id, self.actors))
         if modules != self._modules:
             self._modules = modules
             self._params = list(self.actors.parameters())
-        return modules, tuple((p.data_ptr(), p.dtype, p.device, p.shape) for p in self._params)
+            self._linears = [layer for actor in self.actors for layer in actor.mu if isinstance(layer, nn.Linear)]
+        held = tuple((id(layer.weight), id(layer.bias)) for layer in self._linears)
+        return modules, held, tuple((p.data_ptr(), p.dtype, p.device, p.shape) for p in self._params)
 
     def _refresh(self) -> None:
         """Copy the actors' current values into the stacked weights (all of them, in one call)."""
@@ -189,6 +193,7 @@ class BatchedActors:
             th._foreach_copy_(self._targets, self._sources)
 
     def _build(self) -> None:
+        self._modules = ()  # the key below gathers the actors' parameters afresh
         n = len(self.actors)
         layers = [list(actor.mu) for actor in self.actors]
         reference = next(self.actors.parameters())
