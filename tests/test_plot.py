@@ -198,7 +198,8 @@ def test_a_runs_scalar_digest_stands_in_for_its_tensorboard_logs(small_log, tmp_
     runs = tmp_path / "runs"
     shutil.copytree(small_log, runs)
     run = next(path.parent for path in runs.glob("**/adama/seed_0/config.json"))
-    logged = read_scalars(run, ["lr/", "adama/"])
+    logged = read_scalars(run, scalar_digest.TAGS)  # what the study reads
+    assert {"lr/critic", "lr/actor_norm", "adama/m", "adama/critic_contribution"} <= set(logged)
     rates, phases = auto_m.run_rates(run), contributions.run_phase_stats(run, 0.1)
     assert rates is not None and phases is not None
 
@@ -210,7 +211,7 @@ def test_a_runs_scalar_digest_stands_in_for_its_tensorboard_logs(small_log, tmp_
     assert auto_m.run_rates(run) == rates and contributions.run_phase_stats(run, 0.1) == phases
     assert contributions.run_phase_stats(run, 0.3) is None  # an ε it did not keep: no made-up numbers
     kept = read_scalars(run, ["lr/", "adama/"])
-    assert sorted(kept) == sorted(logged)
+    assert sorted(kept) == sorted(logged)  # the digest's tags only
     for tag, (steps, values) in logged.items():  # fewer points than the bins: every value as logged
         np.testing.assert_array_equal(kept[tag][0], steps)
         np.testing.assert_array_equal(kept[tag][1], values)

@@ -2,7 +2,7 @@
 Keep what the study reads from its runs' tensorboard logs, which are not committed (hundreds of MB a MuJoCo run) and
 are lost with the machine that trained them: for every finished run under a stage's folder that still has its logs,
 
-- ``scalars.csv``: the learning rates and AdaMa's contributions binned to 1000 points per tag
+- ``scalars.csv``: the learning rates and AdaMa's critic contribution binned to 1000 points per tag
   (``sb3_adama.plot.write_scalar_digest``), from which ``python -m sb3_adama.plot`` draws the run as it would from
   its logs at its default ``--points``;
 - ``rates.json``: the exact numbers of auto_m.py (m chosen, mean l_c and ||l_a|| over the last 80% of the logged
@@ -32,15 +32,17 @@ from auto_m import run_rates  # noqa: E402
 from contributions import run_phase_stats  # noqa: E402
 
 EPSILONS = (0.05, 0.1)
-# What the tables and figures read, carried whole with an unfinished run.
-CARRIED_TAGS = ("lr/", "adama/")  # the digest's own (write_scalar_digest)
+# What the study's tables and figures read (auto_m.py, contributions.py, `plot` rates, actor-rates and
+# critic-contribution): digested for a finished run, carried whole with an unfinished one (at 1.5e5 Ant steps,
+# 2.9 MB where every lr/ and adama/ tag would be 5.7 MB).
+TAGS = ("lr/critic", "lr/actor_norm", "lr/actor_direction/", "adama/m", "adama/critic_contribution")
 
 
 def digest(run_dir: pathlib.Path) -> bool:
     """Write the run's scalars.csv and rates.json from its logs; False where it has no logs (nothing written)."""
     if not any(run_dir.glob("tb/**/events.out.tfevents.*")) and not (run_dir / CARRIED).is_file():
         return False
-    write_scalar_digest(run_dir)
+    write_scalar_digest(run_dir, TAGS)
     kept = {
         "rates": run_rates(run_dir),
         "phases": {repr(epsilon): run_phase_stats(run_dir, epsilon) for epsilon in EPSILONS},
@@ -61,7 +63,7 @@ def main(argv: list[str] | None = None) -> int:
         run_dir = config.parent
         if not (run_dir / "done.json").is_file():
             # A run still training: its logs grow. One to be continued elsewhere carries them.
-            if (run_dir / "checkpoint.portable").is_dir() and write_carried_scalars(run_dir, CARRIED_TAGS):
+            if (run_dir / "checkpoint.portable").is_dir() and write_carried_scalars(run_dir, TAGS):
                 carried += 1
             continue
         if not args.again and (run_dir / "rates.json").is_file() and (run_dir / DIGEST).is_file():
