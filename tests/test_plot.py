@@ -180,19 +180,11 @@ def test_a_runs_scalar_digest_stands_in_for_its_tensorboard_logs(small_log, tmp_
     committed): once the logs are gone, the figures are drawn from the binned scalars.csv and the rates tables read
     the exact numbers of rates.json, the same as from the logs.
     """
-    import importlib.util
-    import pathlib
     import shutil
 
+    from test_study_scripts import load
+
     from sb3_adama.plot import _bin, read_scalars, write_scalar_digest
-
-    results = pathlib.Path(__file__).resolve().parents[1] / "docs" / "results"
-
-    def load(name):
-        spec = importlib.util.spec_from_file_location(name, results / f"{name}.py")
-        module = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(module)
-        return module
 
     auto_m, contributions, scalar_digest = (load(name) for name in ("auto_m", "contributions", "scalar_digest"))
     runs = tmp_path / "runs"
