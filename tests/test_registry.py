@@ -239,6 +239,37 @@ def test_an_aec_env_is_refused_with_what_to_do():
         MADDPG("MlpPolicy", parallel_to_aec(ToyTeamEnv()))
 
 
+def test_a_parallel_env_that_does_not_subclass_parallelenv_is_wrapped_like_one():
+    # A hand-written env with PettingZoo's parallel interface but not its base class: MADDPG(env) wraps it, as
+    # JointActionWrapper(env) takes it, instead of handing it to SB3 as a Gym env it is not.
+    from sb3_adama import MADDPG
+
+    class Duck:
+        def __init__(self):
+            self.inner = ToyTeamEnv(n_agents=2, horizon=5)
+            self.possible_agents = self.inner.possible_agents
+
+        def observation_space(self, agent):
+            return self.inner.observation_space(agent)
+
+        def action_space(self, agent):
+            return self.inner.action_space(agent)
+
+        def reset(self, seed=None, options=None):
+            out = self.inner.reset(seed=seed, options=options)
+            self.agents = self.inner.agents
+            return out
+
+        def step(self, actions):
+            out = self.inner.step(actions)
+            self.agents = self.inner.agents
+            return out
+
+    model = MADDPG("MlpPolicy", Duck(), learning_starts=5, batch_size=4, policy_kwargs=dict(net_arch=[8]))
+    model.learn(12)
+    assert model.num_timesteps >= 12 and model.policy.agent_layout["agents"] == ["agent_0", "agent_1"]
+
+
 def test_an_env_argument_the_env_refuses_is_named_with_the_env():
     from sb3_adama.envs.registry import make_env
 

@@ -120,6 +120,52 @@ def test_error_for_discrete_actions(kind):
         JointActionWrapper(ToyTeamEnv(action_space_kind=kind))
 
 
+class _SpacesEnv(ToyTeamEnv):
+    """The toy team with agent 0's action and observation spaces replaced."""
+
+    def __init__(self, action=None, observation=None, **kwargs):
+        super().__init__(**kwargs)
+        self._action, self._observation = action, observation
+
+    def action_space(self, agent):
+        if agent == "agent_0" and self._action is not None:
+            return self._action
+        return super().action_space(agent)
+
+    def observation_space(self, agent):
+        if agent == "agent_0" and self._observation is not None:
+            return self._observation
+        return super().observation_space(agent)
+
+
+@pytest.mark.parametrize(
+    "space, message",
+    [
+        (spaces.Box(-3, 3, (2,), np.int64), r"'agent_0' has a Box action space of dtype int64.*float Box"),
+        (spaces.Box(-1, 1, (0,), np.float32), r"'agent_0' has an empty action space.*possible_agents"),
+        (spaces.Box(-np.inf, np.inf, (2,), np.float32), r"'agent_0' has an action space with infinite bounds"),
+        (spaces.Box(np.array([0.0, 0.0]), np.array([1.0, np.inf]), dtype=np.float32), "infinite bounds"),
+    ],
+    ids=["integer", "empty", "unbounded", "half-bounded"],
+)
+def test_action_spaces_the_actors_cannot_act_in_are_refused_naming_the_agent(space, message):
+    # An integer box would have its continuous actions cut toward zero, an empty one fails at the first exploration
+    # step, an unbounded one in SB3's bare assertion: each is said at construction, with the agent and the fix.
+    with pytest.raises(ValueError, match=message):
+        JointActionWrapper(_SpacesEnv(action=space))
+
+
+def test_uint8_image_observations_are_warned_about_and_an_int_observation_box_is_read_as_floats():
+    image = spaces.Box(0, 255, (4,), np.uint8)
+    with pytest.warns(UserWarning, match=r"\['agent_0'\] observe uint8 images.*Box\(0, 1\)"):
+        JointActionWrapper(_SpacesEnv(observation=image))
+    counts = spaces.Box(0, 10, (4,), np.int64)  # not an image: no warning, and the joint box is float32
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        env = JointActionWrapper(_SpacesEnv(observation=counts))
+    assert env.observation_space.dtype == np.float32 and env.observation_space.high[0] == 10
+
+
 def test_error_for_non_box_observations():
     # The fix for an observation is a flattening wrapper (the continuous variant is about actions).
     with pytest.raises(ValueError, match="Box observations. To flatten it.*BaseParallelWrapper.*flatten_space"):

@@ -264,9 +264,17 @@ def as_gymnasium_env(env: Any) -> Any:
             "Pass the module's `parallel_env(...)` instead, or convert it with "
             "`pettingzoo.utils.conversions.aec_to_parallel(env)`."
         )
-    if isinstance(env, ParallelEnv):
+    if isinstance(env, ParallelEnv) or is_parallel_like(env):
         return JointActionWrapper(env)
     return env
+
+
+def is_parallel_like(env: Any) -> bool:
+    """Whether ``env`` has a PettingZoo parallel env's interface without subclassing ``ParallelEnv`` (a hand-written
+    env): its agents, per-agent spaces, ``reset`` and ``step``, and not a Gymnasium env's single spaces."""
+    return hasattr(env, "possible_agents") and all(
+        callable(getattr(env, name, None)) for name in ("reset", "step", "observation_space", "action_space")
+    )
 
 
 def _wrapped_parallel_env(env_id: str, kwargs: dict[str, Any]) -> gym.Env:

@@ -1,6 +1,7 @@
 """Adapters from PettingZoo multi-agent envs to the single-agent Gymnasium API that SB3 trains on."""
 
 import math
+import warnings
 from typing import Any, SupportsFloat
 
 import gymnasium as gym
@@ -38,11 +39,36 @@ def _flat_box(space: spaces.Space, what: str, agent: str) -> spaces.Box:
             f"Agent {agent!r} has a {type(space).__name__} {what} space; JointActionWrapper needs Box {what}s. "
             f"To flatten it to one, {own_wrapper}."
         )
+    if what == "action":
+        # The actors' tanh outputs are scaled into the bounds: a continuous, non-empty, bounded box only.
+        if not np.issubdtype(space.dtype, np.floating):
+            raise ValueError(
+                f"Agent {agent!r} has a Box action space of dtype {space.dtype}; MADDPG and DOP act with continuous "
+                "values, which JointActionWrapper would have to cut to that dtype. Declare a float Box, and round "
+                f"in the env, or {own_wrapper} rounds them."
+            )
+        if space.shape is None or int(np.prod(space.shape)) == 0:
+            raise ValueError(
+                f"Agent {agent!r} has an empty action space {space}: every agent needs an actor with at least one "
+                "action. Leave an agent that only observes out of possible_agents, and give its observation to "
+                "the others (or as the state, with append_state=True)."
+            )
+        if not (np.all(np.isfinite(space.low)) and np.all(np.isfinite(space.high))):
+            raise ValueError(
+                f"Agent {agent!r} has an action space with infinite bounds, {space}; the actors' tanh outputs are "
+                "scaled into the bounds, so they must be finite. Declare the range the env accepts, e.g. "
+                "Box(-1, 1), and scale the actions in the env."
+            )
     return spaces.Box(
         low=space.low.reshape(-1).astype(np.float32),
         high=space.high.reshape(-1).astype(np.float32),
         dtype=np.float32,
     )
+
+
+def _is_image(space: spaces.Box) -> bool:
+    """A ``uint8`` box of 0 to 255, as SB3 reads images (SB3 scales those by 1/255; a flat joint box is not)."""
+    return space.dtype == np.uint8 and bool(np.all(space.low == 0)) and bool(np.all(space.high == 255))
 
 
 def _own_copy(value: Any) -> Any:
@@ -135,6 +161,16 @@ class JointActionWrapper(gym.Env):
             raise ValueError("The env has no agents (`possible_agents` is empty).")
 
         obs_boxes = [_flat_box(env.observation_space(agent), "observation", agent) for agent in self.agents]
+        images = [agent for agent in self.agents if _is_image(env.observation_space(agent))]
+        if images:
+            warnings.warn(
+                f"Agents {images} observe uint8 images (0 to 255): the joint observation is one flat float box, "
+                "so SB3's image scaling (by 1/255) does not apply, and the networks read the raw values. Scale "
+                "them in a wrapper of the parallel env (pettingzoo.utils.BaseParallelWrapper) whose observation "
+                "space is a float Box(0, 1).",
+                UserWarning,
+                stacklevel=2,
+            )
         action_boxes = [_flat_box(env.action_space(agent), "action", agent) for agent in self.agents]
         self._agent_action_spaces = [env.action_space(agent) for agent in self.agents]
         state_dim = None

@@ -691,8 +691,9 @@ class MADDPG(OffPolicyAlgorithm):
             self._divergence_warned = True
             warnings.warn(
                 f"The critic's TD loss is no longer finite (update {self._n_updates}, {self.num_timesteps} env steps): "
-                "training has diverged, and the networks' parameters, actions and returns are NaN from here on "
-                "(the learning rates stay finite). Lower the rate budget learning_rate (l), or scale the rewards.",
+                "training has diverged (rewards too large for float32, or too high a rate budget), and once a NaN "
+                "reaches the networks their parameters, actions and returns stay NaN (the learning rates stay "
+                "finite). Lower the rate budget learning_rate (l), or scale the rewards.",
                 RuntimeWarning,
                 stacklevel=2,
             )
