@@ -224,7 +224,12 @@ def _with_config(args: list[str], scratch: pathlib.Path) -> list[str]:
         renamed.write_text(yaml.safe_dump({known.env if k == key else k: v for k, v in entries.items()}))
         args = [*_without_option(args, _CONF), "--conf-file", str(renamed)]
     entry = entries[key if key is not None else "default"]
-    env_kwargs = entry.get("env_kwargs") if isinstance(entry, dict) else None
+    if not isinstance(entry, dict):  # rl-zoo would fail on it inside its own code, with a TypeError
+        raise ValueError(
+            f"The entry {key or 'default'!r} of {known.conf_file} is {entry!r}, not a mapping of hyperparameters: "
+            "give it at least one (for the defaults, e.g. `policy: MlpPolicy`)."
+        )
+    env_kwargs = entry.get("env_kwargs")
     # The command line's env kwargs (--env-kwargs, or env_kwargs in -params) are rl-zoo's to apply to both envs.
     given = any(_matches(arg, _ENV_KWARGS) or _matches(arg, _EVAL_ENV_KWARGS) for arg in args) or any(
         value.startswith("env_kwargs:") for value in _option_values(args, _PARAMS)

@@ -312,6 +312,10 @@ def test_checkpoints_that_cannot_be_made_portable_are_named_and_left_alone(tmp_p
     assert not (spec.path / "checkpoint.portable").exists() and (spec.path / "checkpoint").exists()
     with pytest.raises(SystemExit):
         main(["portable", str(tmp_path / "no such folder")])
+    # A folder one off (no run with a checkpoint under it) is said, not only counted as nothing done.
+    (tmp_path / "elsewhere").mkdir()
+    assert main(["portable", str(tmp_path / "elsewhere")]) == 0
+    assert "no unfinished run with a checkpoint under" in capsys.readouterr().err
 
 
 def test_a_checkpoint_replaced_while_it_is_made_portable_is_refused(tmp_path, monkeypatch):

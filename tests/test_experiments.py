@@ -1,6 +1,7 @@
 """The experiment runner: the paper's methods, seeded evaluations, resuming after an interruption."""
 
 import csv
+import json
 import os
 import pathlib
 import re
@@ -321,6 +322,63 @@ def test_a_setting_the_algorithm_refuses_is_reported_before_any_run_starts(optio
     with pytest.raises(SystemExit):
         main([*argv, "--output", str(out), "--workers", "1", "--no-progress-bar", option, value])
     assert message in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    "option, value, message",
+    [
+        ("--n-envs", "0", "--n-envs must be >= 1, got 0"),
+        ("--n-envs", "-1", "--n-envs must be >= 1, got -1"),
+        ("--log-freq", "0", "--log-freq must be >= 1, got 0"),
+        ("--first-seed", "-1", "--first-seed must be >= 0, got -1"),
+        ("--methods", "", "--methods is empty"),
+    ],
+)
+def test_a_bad_run_option_is_refused_before_any_run_folder_is_made(option, value, message, tmp_path, capsys):
+    # --n-envs 0 used to mean the entry's n_envs, --methods "" the default methods; --log-freq 0 and --first-seed -1
+    # failed inside each run, after its folder was made.
+    out = tmp_path / "out"
+    argv = ["run", "--env", "gt", "--seeds", "1", "--timesteps", "300", "--eval-freq", "150", "--workers", "1",
+            "--no-progress-bar", "--output", str(out)]  # fmt: skip
+    if option != "--methods":
+        argv += ["--methods", "adama"]
+    with pytest.raises(SystemExit) as refused:
+        main([*argv, option, value])
+    assert refused.value.code == 2
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err
+    assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    "entry, message",
+    [("", "A config entry needs n_timesteps"), (" 3", "must be a mapping of hyperparameters, got 3")],
+    ids=["empty", "scalar"],
+)
+def test_a_config_entry_without_hyperparameters_is_refused_in_one_line(entry, message, tmp_path, capsys):
+    # `env_id:` alone in the YAML used to end in a TypeError traceback.
+    (tmp_path / "conf.yml").write_text(f"sb3_adama/GoingTogether-v0:{entry}\n")
+    conf, out = str(tmp_path / "conf.yml"), str(tmp_path / "out")
+    argv = ["run", "--env", "gt", "--methods", "adama", "--seeds", "1", "--eval-freq", "150", "--workers", "1",
+            "--no-progress-bar", "--conf-file", conf, "--output", out]  # fmt: skip
+    with pytest.raises(SystemExit) as refused:
+        main(argv)
+    err = capsys.readouterr().err
+    assert refused.value.code == 2 and message in err and "Traceback" not in err
+
+
+def test_an_unfinished_run_of_other_settings_is_refused_and_its_checkpoint_kept(tmp_path, capsys):
+    # Rerunning with a mistyped budget used to throw the run's checkpoints away and train it again from scratch.
+    specs = plan(tmp_path, timesteps=300, checkpoint_freq=100)
+    (spec,) = specs
+    spec.path.mkdir(parents=True)
+    (spec.path / "config.json").write_text(json.dumps({"settings": {**spec.settings(), "timesteps": 200}}))
+    (spec.path / "checkpoint").mkdir()
+    (spec.path / "checkpoint" / "state.json").write_text("{}")
+    with pytest.raises(ValueError, match=r"1 unfinished run\(s\) were started with other settings.*\(timesteps\)"):
+        run_experiments(specs, tmp_path, workers=1, progress_bar=False)
+    assert (spec.path / "checkpoint" / "state.json").read_text() == "{}"
+    assert json.loads((spec.path / "config.json").read_text())["settings"]["timesteps"] == 200
 
 
 def test_a_budget_that_ends_before_learning_starts_is_warned_about(tmp_path, capsys):

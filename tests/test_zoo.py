@@ -206,6 +206,9 @@ def test_train_defaults_to_the_packages_config_and_checks_it_before_rl_zoo_runs(
     assert _with_config(["--algo", "maddpg", "--env", "gt", "--conf-file", str(tmp_path / "default.yml")], tmp_path)
     python_config = ["--algo", "maddpg", "--env", "gt", "--conf-file", "mypackage.hyperparams"]
     assert _with_config(python_config, tmp_path) == python_config
+    (tmp_path / "empty.yml").write_text("gt:\n")  # an entry with no keys: said here, not by rl-zoo's TypeError
+    with pytest.raises(ValueError, match="'gt' of .*empty.yml is None, not a mapping of hyperparameters"):
+        _with_config(["--algo", "maddpg", "--env", "gt", "--conf-file", str(tmp_path / "empty.yml")], tmp_path)
     (tmp_path / "broken.yml").write_text("a: [1\n")
     with pytest.raises(ValueError, match="not valid YAML"):
         _with_config(["--algo", "maddpg", "--env", "gt", "--conf-file", str(tmp_path / "broken.yml")], tmp_path)

@@ -224,6 +224,12 @@ def _portable(args: argparse.Namespace) -> int:
                 print(f"left as it is: {error}", file=sys.stderr)
                 refused += 1
     print(f"portable: {made} checkpoint(s) made portable, {refused} left as they were", file=sys.stderr)
+    if made + refused == 0:
+        print(
+            f"portable: no unfinished run with a checkpoint under {', '.join(args.inputs)} (finished runs need none; "
+            "a run has one once it trained past --checkpoint-freq steps): is it the `run` command's --output?",
+            file=sys.stderr,
+        )
     return 0
 
 
@@ -243,6 +249,13 @@ def _run(args: argparse.Namespace) -> int:
         raise ValueError(f"--seeds must be >= 1, got {args.seeds}.")
     if args.checkpoint_freq < 0:
         raise ValueError(f"--checkpoint-freq must be >= 0 (0: no checkpoints), got {args.checkpoint_freq}.")
+    # Said here, before a run's folder is made (each run would otherwise fail on its own, after it began).
+    for option, value, least in (("--first-seed", args.first_seed, 0), ("--log-freq", args.log_freq, 1),
+                                 ("--n-envs", args.n_envs, 1)):  # fmt: skip
+        if value is not None and value < least:
+            raise ValueError(f"{option} must be >= {least}, got {value}.")
+    if args.methods is not None and not args.methods.strip():
+        raise ValueError("--methods is empty: name one or more methods (`python -m sb3_adama.experiments methods`).")
     methods = {}
     for env_id in env_ids:
         default = ",".join(FIGURE_3 if is_mpe(env_id) else FIGURE_9)
@@ -402,6 +415,8 @@ def main(argv: list[str] | None = None) -> int:
         return _run(args) if args.command == "run" else _grid(args)
     except ValueError as error:
         parser.exit(2, f"{parser.prog} {args.command}: error: {error}\n")
+    except RuntimeError as error:  # some runs failed (each said why above); the others are kept
+        parser.exit(1, f"{parser.prog} {args.command}: {error}\n")
     except KeyboardInterrupt:
         return 130
 

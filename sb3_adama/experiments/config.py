@@ -163,6 +163,10 @@ def split_entry(entry: dict[str, Any]) -> EntrySettings:
     :param entry: a config entry (see :func:`load_entry`)
     :return: its budget, number of envs, env arguments and constructor arguments
     """
+    if entry is None:
+        entry = {}  # an entry with no keys (`env_id:` alone in the YAML): every default
+    if not isinstance(entry, dict):
+        raise ValueError(f"A config entry must be a mapping of hyperparameters, got {entry!r}.")
     entry = copy.deepcopy(entry)
     unsupported = sorted(set(_UNSUPPORTED_KEYS) & set(entry))
     if unsupported:

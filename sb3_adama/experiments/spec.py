@@ -116,19 +116,36 @@ def jsonable(value: Any) -> Any:
 
 
 def check_finished(specs: Sequence[RunSpec]) -> None:
-    """Raise ``ValueError`` if a finished run in the output was trained with other settings than asked for now."""
-    conflicts = []
+    """
+    Raise ``ValueError`` if a run in the output, finished or started (its checkpoints would be thrown away), was
+    trained with other settings than asked for now: a mistyped budget or hyperparameter must not cost a run.
+    """
+    conflicts: dict[str, list[str]] = {"finished": [], "started": []}
     for spec in specs:
-        if spec.is_done():
-            stored = json.loads((spec.path / "config.json").read_text())["settings"]
-            current = spec.settings()
-            if stored != current:
-                keys = sorted(key for key in set(stored) | set(current) if stored.get(key) != current.get(key))
-                conflicts.append(f"{spec.path} ({', '.join(keys)})")
-    if conflicts:
+        config = spec.path / "config.json"
+        if not config.is_file():
+            continue
+        try:
+            stored = json.loads(config.read_text())["settings"]
+        except (OSError, ValueError, KeyError, TypeError):
+            continue  # a config.json cut short when its run began: nothing of that run to lose
+        current = spec.settings()
+        if stored != current:
+            keys = sorted(key for key in set(stored) | set(current) if stored.get(key) != current.get(key))
+            conflicts["finished" if spec.is_done() else "started"].append(f"{spec.path} ({', '.join(keys)})")
+    if conflicts["finished"]:
+        found = conflicts["finished"]
         raise ValueError(
-            f"{len(conflicts)} finished run(s) were trained with other settings than these, e.g. "
-            f"{'; '.join(conflicts[:3])}. Finished runs are never trained again: use another --output, or delete them."
+            f"{len(found)} finished run(s) were trained with other settings than these, e.g. "
+            f"{'; '.join(found[:3])}. Finished runs are never trained again: use another --output, or delete them."
+        )
+    if conflicts["started"]:
+        found = conflicts["started"]
+        raise ValueError(
+            f"{len(found)} unfinished run(s) were started with other settings than these, e.g. "
+            f"{'; '.join(found[:3])}. Their checkpoints would be thrown away: rerun with the settings they were "
+            "started with (their config.json) to continue them, use another --output, or delete their folders to "
+            "start them again with these settings."
         )
 
 
@@ -205,7 +222,7 @@ def plan_runs(
                         timesteps=budget,
                         eval_freq=frequency,
                         eval_episodes=int(eval_episodes),
-                        n_envs=int(n_envs or entry.n_envs),
+                        n_envs=int(entry.n_envs if n_envs is None else n_envs),
                         env_kwargs=entry.env_kwargs,
                         model_kwargs=method_kwargs,
                         **options,
