@@ -379,6 +379,12 @@ def test_an_unfinished_run_of_other_settings_is_refused_and_its_checkpoint_kept(
         run_experiments(specs, tmp_path, workers=1, progress_bar=False)
     assert (spec.path / "checkpoint" / "state.json").read_text() == "{}"
     assert json.loads((spec.path / "config.json").read_text())["settings"]["timesteps"] == 200
+    # The dry run says so too, where it used to list the run as pending (and a finished one as done).
+    (spec.path / "done.json").write_text("{}")
+    argv = ["run", "--env", "gt", "--methods", "adama", "--seeds", "1", "--timesteps", "300", "--eval-freq", "200",
+            "--eval-episodes", "4", "--output", str(tmp_path), "--dry-run", "--hyperparams"]  # fmt: skip
+    assert main([*argv, *(f"{key}={value}" for key, value in FAST.items())]) == 0
+    assert re.search(r"^refused maddpg/\S+ +\(300 steps, begun with other .*timesteps", capsys.readouterr().out, re.M)
 
 
 def test_a_budget_that_ends_before_learning_starts_is_warned_about(tmp_path, capsys):

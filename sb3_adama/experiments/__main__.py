@@ -10,7 +10,7 @@ from typing import Any
 from sb3_adama.common.utils import parse_key_values
 from sb3_adama.experiments.config import ALGORITHMS, default_config, is_mpe, resolve_env_id
 from sb3_adama.experiments.methods import FIGURE_3, FIGURE_9, METHODS, parse_methods
-from sb3_adama.experiments.spec import DEFAULT_CHECKPOINT_FREQ
+from sb3_adama.experiments.spec import DEFAULT_CHECKPOINT_FREQ, settings_differ
 
 DESCRIPTION = """\
 Rerun the comparisons of Jiang & Lu, "Adaptive Learning Rates for Multi-Agent Reinforcement Learning" (AAMAS 2023)
@@ -280,7 +280,10 @@ def _run(args: argparse.Namespace) -> int:
     )
     if args.dry_run:
         for spec in specs:
-            print(f"{'done   ' if spec.is_done() else 'pending'} {spec.name}  ({spec.timesteps} steps)")
+            differ = settings_differ(spec)
+            status = "refused" if differ else "done   " if spec.is_done() else "pending"
+            why = f", begun with other {', '.join(differ)}" if differ else ""
+            print(f"{status} {spec.name}  ({spec.timesteps} steps{why})")
         return 0
     summaries = run_experiments(specs, args.output, workers=args.workers, progress_bar=not args.no_progress_bar)
     print(f"{len(summaries)} finished runs; results in {pathlib.Path(args.output) / 'results.csv'} and summary.csv")

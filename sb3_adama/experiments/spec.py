@@ -115,6 +115,19 @@ def jsonable(value: Any) -> Any:
     return repr(value)
 
 
+def settings_differ(spec: RunSpec) -> list[str]:
+    """The settings in which the run already in ``spec``'s folder (its ``config.json``) differs from ``spec``."""
+    config = spec.path / "config.json"
+    if not config.is_file():
+        return []
+    try:
+        stored = json.loads(config.read_text())["settings"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return []  # a config.json cut short when its run began: nothing of that run to lose
+    current = spec.settings()
+    return sorted(key for key in set(stored) | set(current) if stored.get(key) != current.get(key))
+
+
 def check_finished(specs: Sequence[RunSpec]) -> None:
     """
     Raise ``ValueError`` if a run in the output, finished or started (its checkpoints would be thrown away), was
@@ -122,16 +135,8 @@ def check_finished(specs: Sequence[RunSpec]) -> None:
     """
     conflicts: dict[str, list[str]] = {"finished": [], "started": []}
     for spec in specs:
-        config = spec.path / "config.json"
-        if not config.is_file():
-            continue
-        try:
-            stored = json.loads(config.read_text())["settings"]
-        except (OSError, ValueError, KeyError, TypeError):
-            continue  # a config.json cut short when its run began: nothing of that run to lose
-        current = spec.settings()
-        if stored != current:
-            keys = sorted(key for key in set(stored) | set(current) if stored.get(key) != current.get(key))
+        keys = settings_differ(spec)
+        if keys:
             conflicts["finished" if spec.is_done() else "started"].append(f"{spec.path} ({', '.join(keys)})")
     if conflicts["finished"]:
         found = conflicts["finished"]
