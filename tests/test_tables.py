@@ -195,3 +195,19 @@ def test_until_compares_runs_of_different_budgets_at_a_common_one(tmp_path, caps
     with pytest.raises(SystemExit):
         main(["table", str(short), "--until", "1000"])
     assert "holds no finished run to rebuild it from" in capsys.readouterr().err
+
+
+def test_another_csv_of_the_study_passed_to_table_is_named_with_what_to_pass(tmp_path, capsys):
+    # results.csv for summary.csv, a summary.csv for --grid's trials.csv: one line each, not a KeyError.
+    from sb3_adama.experiments.__main__ import main
+
+    (tmp_path / "results.csv").write_text("algo,env,method,seed,timesteps,mean_return\n")
+    (tmp_path / "summary.csv").write_text("algo,env,method,seed,final_mean_return\n")
+    for argv, message in (
+        (["table", str(tmp_path / "results.csv")], "is not a summary.csv (it has no final_mean_return column)"),
+        (["table", "--grid", str(tmp_path / "summary.csv")], "is not a trials.csv (it has no state, critic_lr"),
+    ):
+        with pytest.raises(SystemExit) as refused:
+            main(argv)
+        err = capsys.readouterr().err
+        assert refused.value.code == 2 and message in err and "Traceback" not in err

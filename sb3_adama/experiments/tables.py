@@ -50,13 +50,29 @@ class Cell:
         return float(np.std(self.returns, ddof=1) / math.sqrt(self.n))
 
 
+# The columns a file must have to be read as each kind (another CSV of the study passed by mistake is said).
+_COLUMNS = {
+    "summary.csv": ("algo", "env", "method", "final_mean_return"),
+    "trials.csv": ("state", "critic_lr", "actor_lr_norm", "score"),
+}
+
+
 def _csv_file(path: str | pathlib.Path, name: str, what: str) -> pathlib.Path:
-    """``path`` if it is a file, else the file ``name`` in the folder ``path``; ``what`` says what to pass instead."""
+    """
+    ``path`` if it is a file, else the file ``name`` in the folder ``path``; ``what`` says what to pass instead.
+
+    :raises ValueError: there is no such file, or it lacks the columns of a ``name``
+    """
     path = pathlib.Path(path)
     if path.is_dir():
         path = path / name
     if not path.is_file():
         raise ValueError(f"{str(path)!r} does not exist: pass {what}.")
+    with path.open(newline="") as file:
+        header = next(csv.reader(file), [])
+    missing = [column for column in _COLUMNS.get(name, ()) if column not in header]
+    if header and missing:  # (an empty file: no runs yet, as before)
+        raise ValueError(f"{str(path)!r} is not a {name} (it has no {', '.join(missing)} column): pass {what}.")
     return path
 
 
