@@ -88,7 +88,7 @@ def load_results(input_dir: str | pathlib.Path) -> list[dict[str, Any]]:
     input_dir = pathlib.Path(input_dir)
     path = input_dir / "results.csv"
     if not path.is_file():
-        from sb3_adama.experiments.runner import collect_results
+        from sb3_adama.experiments.recording import collect_results, finished_runs
 
         if not input_dir.is_dir():
             raise ValueError(f"{str(input_dir)!r} is not a folder: pass --input with the OUTPUT of `experiments run`.")
@@ -97,6 +97,12 @@ def load_results(input_dir: str | pathlib.Path) -> list[dict[str, Any]]:
             raise ValueError(
                 f"{str(input_dir)!r} holds no run of `python -m sb3_adama.experiments run` (no "
                 "<algo>/<env>/<method>/seed_<n> folders): pass --input with that command's --output folder."
+            )
+        if not finished_runs(input_dir):
+            # Unfinished runs only: results files written now would be empty, and read as the results.
+            raise ValueError(
+                f"{str(input_dir)!r} holds no finished run yet: let `python -m sb3_adama.experiments run` finish "
+                "some (the figures are drawn from finished runs)."
             )
         collect_results(input_dir)
     rows = []

@@ -1,5 +1,7 @@
 """The figures command writes the paper's figures from a small experiment log."""
 
+import shutil
+
 import numpy as np
 import pytest
 
@@ -101,6 +103,14 @@ def test_an_input_folder_without_runs_is_refused_and_left_as_it_was(small_log, t
     with pytest.raises(ValueError, match="holds no run of"):
         plot.make_figures(["curves"], [too_deep], tmp_path)
     assert sorted(p.name for p in too_deep.iterdir()) == before  # no results.csv / summary.csv written there
+    # Runs that have not finished (no done.json), and no results files yet: refused, and still none written.
+    unfinished = tmp_path / "unfinished"
+    shutil.copytree(small_log, unfinished)
+    for path in [*unfinished.glob("*.csv"), *unfinished.glob("*/*/*/seed_*/done.json")]:
+        path.unlink()
+    with pytest.raises(ValueError, match="holds no finished run yet"):
+        plot.make_figures(["curves"], [unfinished], tmp_path / "figures")
+    assert not list(unfinished.glob("*.csv"))
 
 
 def test_until_draws_what_the_runs_logged_up_to_a_common_budget(small_log, tmp_path, monkeypatch):

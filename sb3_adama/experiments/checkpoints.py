@@ -209,6 +209,11 @@ def write_checkpoint(run_dir: pathlib.Path, model: Any, env: VecEnv, record: dic
     tmp.rename(current)
 
 
+def differing_keys(stored: dict[str, Any], current: dict[str, Any]) -> list[str]:
+    """The keys of two run settings whose values differ, one missing from either side included, sorted."""
+    return sorted(key for key in set(stored) | set(current) if stored.get(key) != current.get(key))
+
+
 def check_checkpoint(path: pathlib.Path, settings: Any = None, check_settings: bool = True) -> Checkpoint:
     """
     :return: the checkpoint in ``path`` if it is complete, of this format and these settings (unless not
@@ -228,8 +233,7 @@ def check_checkpoint(path: pathlib.Path, settings: Any = None, check_settings: b
             f"of sb3-adama reads formats {CHECKPOINT_FORMAT} and {PORTABLE_FORMAT}"
         )
     if check_settings and state.get("settings") != settings:
-        stored, current = state.get("settings") or {}, settings
-        keys = sorted(key for key in set(stored) | set(current) if stored.get(key) != current.get(key))
+        keys = differing_keys(state.get("settings") or {}, settings or {})
         raise ValueError(f"it was written with other settings ({', '.join(keys)})")
     needed = ("model.zip", "env.pkl", "actions.npz" if state["format"] == PORTABLE_FORMAT else "buffer.npz")
     files = state.get("files", {})

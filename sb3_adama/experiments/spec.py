@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from sb3_adama.envs.registry import env_tag, make_env
+from sb3_adama.experiments.checkpoints import differing_keys
 from sb3_adama.experiments.methods import get_method
 
 # Env steps between two checkpoints of a run (a MuJoCo run of 3e5 steps at ~100 steps/s: one every ~8 minutes).
@@ -124,8 +125,7 @@ def settings_differ(spec: RunSpec) -> list[str]:
         stored = json.loads(config.read_text())["settings"]
     except (OSError, ValueError, KeyError, TypeError):
         return []  # a config.json cut short when its run began: nothing of that run to lose
-    current = spec.settings()
-    return sorted(key for key in set(stored) | set(current) if stored.get(key) != current.get(key))
+    return differing_keys(stored, spec.settings())
 
 
 def check_finished(specs: Sequence[RunSpec]) -> None:
