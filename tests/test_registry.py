@@ -93,8 +93,10 @@ def test_a_name_that_is_both_ids_is_the_gymnasium_env():
 
 
 def test_wrapper_arguments_go_to_the_wrapper():
-    env = make_joint_env(installed_simple_spread(), N=2, continuous_actions=True, reward="sum", append_state=True)
-    assert env.reward_mode == "sum" and env.append_state
+    env = make_joint_env(
+        installed_simple_spread(), N=2, continuous_actions=True, reward="sum", append_state=True, finished_agents="end"
+    )
+    assert env.reward_mode == "sum" and env.append_state and env.finished_agents == "end"
     vec_env = make_env(spread_registry_id(), 2, 0, {"N": 2, "continuous_actions": True, "max_cycles": 5})
     assert vec_env.num_envs == 2 and vec_env.reset().shape == (2, 2 * 12)
 

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from gymnasium import spaces
 from gymnasium.utils.env_checker import check_env as gym_check_env
+from pettingzoo import ParallelEnv
 from pettingzoo.utils.conversions import parallel_to_aec
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 from toy_envs import InfoReusingEnv, ToyTeamEnv, installed_simple_spread, make_toy_env
@@ -116,7 +117,7 @@ def test_error_for_something_else():
 
 @pytest.mark.parametrize("kind", ["discrete", "multidiscrete"])
 def test_error_for_discrete_actions(kind):
-    with pytest.raises(ValueError, match="continuous Box actions. Use the env's continuous variant"):
+    with pytest.raises(ValueError, match="continuous actions only. Use the env's continuous variant.*argmax"):
         JointActionWrapper(ToyTeamEnv(action_space_kind=kind))
 
 
@@ -172,12 +173,114 @@ def test_error_for_non_box_observations():
         JointActionWrapper(ToyTeamEnv(obs_space_kind="dict"))
 
 
-def test_error_when_agent_set_changes():
+def test_error_when_an_agent_leaves_without_finishing():
     env = JointActionWrapper(ToyTeamEnv(n_agents=3, horizon=10, drop_agent_at=2))
     env.reset(seed=0)
     env.step(env.action_space.sample())
-    with pytest.raises(ValueError, match="agent set changed"):
+    with pytest.raises(ValueError, match=r"\['agent_2'\] left the episode without terminating or truncating"):
         env.step(env.action_space.sample())
+
+
+class _EarlyFinishEnv(ParallelEnv):
+    """
+    Agent i finishes at step ``finish_at[i]`` (terminating, or truncating if ``truncate[i]``) and leaves
+    ``env.agents``, as PettingZoo's parallel API has it. Each agent observes [its index + 1, t], earns 1 a step,
+    reports is_success = ``success[i]`` when it finishes, and the env refuses actions of agents no longer in it.
+    """
+
+    metadata = {"name": "early_finish_v0"}
+
+    def __init__(self, finish_at=(2, 5), truncate=(False, True), success=(True, True)):
+        self.possible_agents = [f"agent_{i}" for i in range(len(finish_at))]
+        self.finish_at, self.truncate, self.success = finish_at, truncate, success
+        self.received = []  # the agents given actions, step by step
+
+    def observation_space(self, agent):
+        return spaces.Box(-10, 10, (2,), np.float32)
+
+    def action_space(self, agent):
+        return spaces.Box(-1, 1, (1,), np.float32)
+
+    def _obs(self):
+        return {a: np.array([self.possible_agents.index(a) + 1, self.t], np.float32) for a in self.agents}
+
+    def reset(self, seed=None, options=None):
+        self.agents, self.t = list(self.possible_agents), 0
+        return self._obs(), {a: {} for a in self.agents}
+
+    def step(self, actions):
+        assert set(actions) == set(self.agents), f"actions for {sorted(actions)}, agents {self.agents}"
+        self.received.append(sorted(actions))
+        self.t += 1
+        finishing = {a: self.t >= self.finish_at[self.possible_agents.index(a)] for a in self.agents}
+        index = self.possible_agents.index
+        obs, rewards = self._obs(), {a: 1.0 for a in self.agents}
+        terminations = {a: finishing[a] and not self.truncate[index(a)] for a in self.agents}
+        truncations = {a: finishing[a] and self.truncate[index(a)] for a in self.agents}
+        infos = {a: {"is_success": self.success[index(a)]} if finishing[a] else {} for a in self.agents}
+        self.agents = [a for a in self.agents if not finishing[a]]
+        return obs, rewards, terminations, truncations, infos
+
+
+def test_an_agent_that_finishes_early_observes_zeros_while_the_others_go_on():
+    inner = _EarlyFinishEnv(finish_at=(5, 2), truncate=(True, False), success=(True, False))
+    env = JointActionWrapper(inner)
+    obs, _ = env.reset()
+    steps = []
+    for _ in range(5):
+        obs, reward, terminated, truncated, info = env.step(np.zeros(2, np.float32))
+        steps.append((obs.tolist(), reward, terminated, truncated, info.get("is_success")))
+    # agent_1 terminates at step 2 (its final observation in that step's), then observes zeros, earns 0 and is
+    # given no action; agent_0 runs on to step 5, whose truncation makes the team's end a truncation.
+    assert [obs for obs, *_ in steps] == [[1, 1, 2, 1], [1, 2, 2, 2], [1, 3, 0, 0], [1, 4, 0, 0], [1, 5, 0, 0]]
+    assert [reward for _, reward, *_ in steps] == [1.0, 1.0, 0.5, 0.5, 0.5]
+    assert [(terminated, truncated) for _, _, terminated, truncated, _ in steps] == [(False, False)] * 4 + [
+        (False, True)
+    ]
+    assert inner.received == [["agent_0", "agent_1"]] * 2 + [["agent_0"]] * 3
+    # The team's is_success once both have reported: agent_1 failed.
+    assert [success for *_, success in steps] == [None, None, None, None, False]
+    env.reset()  # a new episode: every agent acts again
+    env.step(np.zeros(2, np.float32))
+    assert inner.received[-1] == ["agent_0", "agent_1"]
+
+
+def test_a_team_whose_last_agents_terminate_ends_terminated_and_end_mode_ends_at_the_first():
+    env = JointActionWrapper(_EarlyFinishEnv(finish_at=(2, 3), truncate=(True, False)))
+    env.reset()
+    ends = [env.step(np.zeros(2, np.float32))[2:4] for _ in range(3)]
+    assert ends == [(False, False), (False, False), (True, False)]  # agent_0's truncation came before
+    env = JointActionWrapper(_EarlyFinishEnv(finish_at=(2, 5), truncate=(False, True)), finished_agents="end")
+    env.reset()
+    ends = [env.step(np.zeros(2, np.float32))[2:4] for _ in range(2)]
+    assert ends == [(False, False), (True, False)]
+    with pytest.raises(ValueError, match="finished_agents must be one of"):
+        JointActionWrapper(_EarlyFinishEnv(), finished_agents="wait")
+
+
+def test_maddpg_trains_through_episodes_of_agents_that_finish_early():
+    from sb3_adama import MADDPG
+
+    model = MADDPG("MlpPolicy", _EarlyFinishEnv(finish_at=(3, 6)), learning_starts=6, batch_size=8, seed=0)
+    model.learn(60)
+    lengths = [info["l"] for info in model.ep_info_buffer]
+    assert lengths and set(lengths) == {6}  # Monitor's episodes last until the last agent finishes
+    # Its end is a truncation: stored as a timeout, so the critic bootstraps through it.
+    buffer = model.replay_buffer
+    assert buffer.dones[: buffer.pos].sum() == len(lengths) and buffer.timeouts[: buffer.pos].sum() == len(lengths)
+
+
+def test_a_wrapper_pickled_before_finished_agents_goes_on_ending_at_the_first():
+    import pickle
+
+    env = JointActionWrapper(_EarlyFinishEnv(finish_at=(2, 5), truncate=(False, True)))
+    state = pickle.loads(pickle.dumps(env)).__dict__
+    for name in ("finished_agents", "_active", "_success"):
+        del state[name]
+    old = JointActionWrapper.__new__(JointActionWrapper)
+    old.__setstate__(state)
+    old.reset()
+    assert [old.step(np.zeros(2, np.float32))[2] for _ in range(2)] == [False, True]
 
 
 def test_error_for_bad_reward_mode_and_missing_state():

@@ -35,7 +35,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 # Packages that provide a PettingZoo registry namespace without being named after it.
 NAMESPACE_PACKAGES = {"mpe": "mpe2"}
 # Keyword arguments of JointActionWrapper, taken out of an env's kwargs.
-WRAPPER_KWARGS = ("append_state", "reward", "state_space")
+WRAPPER_KWARGS = ("append_state", "reward", "state_space", "finished_agents")
 _PETTINGZOO_ID = re.compile(r"^(?P<namespace>[\w.-]+)/(?P<name>[\w.-]+?)(?:-v(?P<version>\d+))?$")
 
 

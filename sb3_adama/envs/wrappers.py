@@ -12,6 +12,7 @@ from pettingzoo import AECEnv, ParallelEnv
 from sb3_adama.envs.layout import AgentLayout, make_agent_layout
 
 _REWARD_MODES = ("mean", "sum")
+_FINISHED_AGENTS = ("zeros", "end")
 
 
 def _flat_box(space: spaces.Space, what: str, agent: str) -> spaces.Box:
@@ -27,7 +28,12 @@ def _flat_box(space: spaces.Space, what: str, agent: str) -> spaces.Box:
         f"is gymnasium.spaces.flatten_space(space) and whose {passes}"
     )
     if isinstance(space, (spaces.Discrete, spaces.MultiDiscrete, spaces.MultiBinary)):
-        fix = "Use the env's continuous variant (mpe2: `continuous_actions=True`)." if what == "action" else (
+        fix = (
+            "MADDPG and DOP act in continuous actions only. Use the env's continuous variant where it has one "
+            "(mpe2: `continuous_actions=True`); otherwise wrap the parallel env (pettingzoo.utils.BaseParallelWrapper) "
+            "so that each agent's action space is a Box(-1, 1, (n,)) over its n choices, its step passing the argmax "
+            "on, or train the discrete actions with an algorithm made for them."
+        ) if what == "action" else (
             f"To feed it one-hot encoded, {own_wrapper}."
         )
         raise ValueError(
@@ -118,7 +124,15 @@ class JointActionWrapper(gym.Env):
     other than [-1, 1] are fine: SB3 rescales actions to the joint box's bounds.
 
     ``info`` holds the agents' own rewards under ``"agent_rewards"`` and their infos under
-    ``"agent_infos"``. An episode ends (``terminated`` / ``truncated``) as soon as any agent's does.
+    ``"agent_infos"``; once every agent has reported an ``"is_success"`` in its info, ``info["is_success"]`` is
+    whether all of them succeeded (their latest reports), where SB3's ``EvalCallback`` and ``Monitor`` read it.
+
+    Agents that finish before the others (PettingZoo drops them from ``env.agents``): by default
+    (``finished_agents="zeros"``) the team's episode goes on until every agent has finished; a finished agent
+    observes zeros, earns 0 and its action is not passed to the env (the idea of SuperSuit's ``black_death``
+    wrapper). The episode then ends as ``terminated`` if the agents that finished last terminated, else as
+    ``truncated`` (the team's future value is bootstrapped). With ``finished_agents="end"`` the episode ends for
+    all as soon as any agent's does, ``terminated`` / ``truncated`` as that agent's.
 
     :param env: the PettingZoo parallel env (an AEC env must be converted first with
         ``pettingzoo.utils.conversions.aec_to_parallel``)
@@ -131,6 +145,8 @@ class JointActionWrapper(gym.Env):
         state's size is checked against the box at every observation instead.
     :param reward: how the agents' rewards become the team reward: ``"mean"`` (default) or ``"sum"``
     :param state_space: the box of ``state()``, for envs with ``append_state=True`` that declare none
+    :param finished_agents: ``"zeros"`` (default) or ``"end"``: what happens when an agent finishes before the
+        others, as above
     """
 
     def __init__(
@@ -139,6 +155,7 @@ class JointActionWrapper(gym.Env):
         append_state: bool = False,
         reward: str = "mean",
         state_space: spaces.Box | None = None,
+        finished_agents: str = "zeros",
     ) -> None:
         if isinstance(env, AECEnv):
             raise ValueError(
@@ -152,10 +169,16 @@ class JointActionWrapper(gym.Env):
             )
         if reward not in _REWARD_MODES:
             raise ValueError(f"reward must be one of {_REWARD_MODES}, got {reward!r}.")
+        if finished_agents not in _FINISHED_AGENTS:
+            raise ValueError(
+                f"finished_agents must be one of {_FINISHED_AGENTS} (an agent that finishes early observes zeros "
+                f"while the others go on, or ends the episode for all), got {finished_agents!r}."
+            )
         super().__init__()
         self.parallel_env = env
         self.append_state = append_state
         self.reward_mode = reward
+        self.finished_agents = finished_agents
         self.agents: list[str] = list(env.possible_agents)
         if len(self.agents) == 0:
             raise ValueError("The env has no agents (`possible_agents` is empty).")
@@ -215,14 +238,26 @@ class JointActionWrapper(gym.Env):
             self.agents, self.agent_layout["obs_slices"], strict=True
         )]  # fmt: skip
         self._obs_size = self.observation_space.shape[0]
+        # The agents still in the episode (the others observe zeros), and the agents' latest "is_success".
+        self._active: set[Any] = set(self.agents)
+        self._success: dict[Any, bool] = {}
         self.metadata = dict(getattr(env, "metadata", {}))
         self.render_mode = getattr(env, "render_mode", None)
 
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        # A wrapper pickled by an sb3-adama before finished_agents (a run's checkpoint) goes on as it was made.
+        self.__dict__.update(state)
+        self.__dict__.setdefault("finished_agents", "end")
+        self.__dict__.setdefault("_active", set(self.agents))
+        self.__dict__.setdefault("_success", {})
+
     def _joint_obs(self, observations: dict[str, Any]) -> np.ndarray:
         # A new array every call, filled in place (it shares no memory with the env's observations).
-        joint = np.empty(self._obs_size, dtype=np.float32)
+        joint = np.zeros(self._obs_size, dtype=np.float32)
         try:
             for agent, start, stop in self._obs_parts:
+                if agent not in self._active:
+                    continue  # finished at an earlier step: zeros
                 own = np.ravel(observations[agent])
                 if own.shape[0] != stop - start:
                     raise ValueError(
@@ -257,34 +292,64 @@ class JointActionWrapper(gym.Env):
         if len(live) != len(self.agents) or set(live) != set(self.agents):  # names need not be of one sortable type
             raise ValueError(
                 f"The env started an episode with agents {live}, not its possible_agents {self.agents}. "
-                "JointActionWrapper needs a fixed set of agents for the whole episode."
+                "JointActionWrapper needs every agent present when an episode starts."
             )
-        return self._joint_obs(observations), {"agent_infos": _own_copy(infos)}
+        self._active = set(self.agents)
+        self._success = {}
+        return self._joint_obs(observations), self._info({"agent_infos": _own_copy(infos)}, infos)
+
+    def _info(self, info: dict[str, Any], infos: dict[Any, Any]) -> dict[str, Any]:
+        """``info`` with the team's ``is_success`` once every agent has reported one (their latest reports)."""
+        for agent, agent_info in infos.items():
+            if isinstance(agent_info, dict) and "is_success" in agent_info:
+                self._success[agent] = bool(agent_info["is_success"])
+        if self._success and len(self._success) == len(self.agents):
+            info["is_success"] = all(self._success.values())
+        return info
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, SupportsFloat, bool, bool, dict[str, Any]]:
         action = np.asarray(action).reshape(-1)
         if action.shape != self.action_space.shape:
             raise ValueError(f"Expected a joint action of shape {self.action_space.shape}, got {action.shape}.")
-        # Copies (astype), so that an env that keeps its actions cannot see them change.
+        # Copies (astype), so that an env that keeps its actions cannot see them change. Only the agents still in
+        # the episode act (PettingZoo's parallel API: actions for env.agents).
         actions = {
             agent: action[start:stop].reshape(shape).astype(dtype)
             for agent, start, stop, shape, dtype in self._action_parts
+            if agent in self._active
         }
         observations, rewards, terminations, truncations, infos = self.parallel_env.step(actions)
-        agent_rewards = {agent: float(rewards.get(agent, 0.0)) for agent in self.agents}
+        agent_rewards = {
+            agent: float(rewards.get(agent, 0.0)) if agent in self._active else 0.0 for agent in self.agents
+        }
         total = math.fsum(agent_rewards.values())
         team_reward = total if self.reward_mode == "sum" else total / len(self.agents)
-        terminated = any(bool(terminations.get(agent, False)) for agent in self.agents)
-        truncated = any(bool(truncations.get(agent, False)) for agent in self.agents)
-        if not (terminated or truncated):
-            absent = [agent for agent in self.agents if agent not in rewards or agent not in observations]
-            if absent:
-                raise ValueError(
-                    f"Agents {absent} left the episode without terminating or truncating: the agent set changed "
-                    "during the episode, which JointActionWrapper does not support."
-                )
-        joint_obs = self._joint_obs(observations)
-        info = {"agent_rewards": agent_rewards, "agent_infos": _own_copy(infos)}
+        finishing = [
+            agent
+            for agent in self._active
+            if bool(terminations.get(agent, False)) or bool(truncations.get(agent, False))
+        ]
+        absent = [
+            agent
+            for agent in self.agents
+            if agent in self._active and agent not in finishing and (agent not in rewards or agent not in observations)
+        ]
+        if absent and (self.finished_agents == "zeros" or not finishing):
+            raise ValueError(
+                f"Agents {absent} left the episode without terminating or truncating: an agent that leaves must "
+                "say so in `terminations` or `truncations` at the step it leaves (and give its final observation)."
+            )
+        joint_obs = self._joint_obs(observations)  # the finishing agents' final observations included
+        if self.finished_agents == "end":
+            terminated = any(bool(terminations.get(agent, False)) for agent in self.agents)
+            truncated = any(bool(truncations.get(agent, False)) for agent in self.agents)
+        else:
+            self._active.difference_update(finishing)
+            done = not self._active
+            # The team's state is terminal only if the agents that finished last reached terminal states.
+            terminated = done and all(bool(terminations.get(agent, False)) for agent in finishing)
+            truncated = done and not terminated
+        info = self._info({"agent_rewards": agent_rewards, "agent_infos": _own_copy(infos)}, infos)
         return joint_obs, team_reward, terminated, truncated, info
 
     def render(self) -> Any:
