@@ -160,6 +160,40 @@ def test_save_load_with_and_without_env(tmp_path):
             th.testing.assert_close(loaded_state[key]["exp_avg"], saved_state[key]["exp_avg"])
 
 
+def test_load_with_new_rates_gives_the_model_a_controller_built_from_them(tmp_path):
+    # SB3's way to change a loaded model's rate, custom_objects={"learning_rate": ...}, must reach the controller.
+    env = make_toy_env()
+    model = MADDPG("MlpPolicy", env, learning_rate=0.02, seed=0, **FAST)
+    model.learn(300)
+    model.save(tmp_path / "model.zip")
+    path = tmp_path / "model.zip"
+
+    slower = MADDPG.load(path, env=env, custom_objects={"learning_rate": 1e-4})
+    assert type(slower.lr_controller).__name__ == "AdaMa" and slower.lr_controller.l == 1e-4
+    slower.learn(300, reset_num_timesteps=False)
+    assert slower.lr_controller.n_updates > 0  # it trained, within the new budget
+    assert slower.lr_controller.critic_lr + np.linalg.norm(slower.lr_controller.actor_lrs) <= 1e-4 * (1 + 1e-6)
+    assert slower.policy.critic_optimizer.param_groups[0]["lr"] <= 1e-4
+    fixed = MADDPG.load(path, env=env, custom_objects={"lr_controller": "fixed"})  # an alias, as the constructor
+    assert isinstance(fixed.lr_controller, FixedLR) and fixed.lr_controller.critic_lr == pytest.approx(0.01)
+    assert MADDPG.load(path, lr_controller_kwargs={"l": 0.005}).lr_controller.l == 0.005  # keyword arguments too
+    kept = MADDPG.load(path)  # nothing changed: the saved controller and its state go on
+    assert kept.lr_controller.n_updates == model.lr_controller.n_updates > 0
+    kept = MADDPG.load(path, custom_objects={"learning_rate": 0.0})  # rl-zoo's enjoy, a model only to act
+    assert kept.lr_controller.n_updates == model.lr_controller.n_updates
+    with pytest.raises(ValueError, match="learning_rate=-0.1: a new rate budget l is a positive float"):
+        MADDPG.load(path, learning_rate=-0.1)
+
+    MADDPG("MlpPolicy", env, lr_controller_kwargs={"l": 0.02}, **FAST).save(tmp_path / "own_l.zip")
+    with pytest.raises(ValueError, match="set the rates themselves.*lr_controller_kwargs"):
+        MADDPG.load(tmp_path / "own_l.zip", custom_objects={"learning_rate": 1e-4})
+    MADDPG("MlpPolicy", env, lr_controller=FixedLR(0.01, 0.01), **FAST).save(tmp_path / "instance.zip")
+    with pytest.raises(ValueError, match="as an instance.*custom_objects=\\{'lr_controller'"):
+        MADDPG.load(tmp_path / "instance.zip", custom_objects={"learning_rate": 1e-4})
+    given = FixedLR(0.003, 0.004)
+    assert MADDPG.load(tmp_path / "instance.zip", custom_objects={"lr_controller": given}).lr_controller is given
+
+
 @pytest.mark.parametrize("lr_controller", ["fixed", "adama"])
 def test_resume_equals_straight(tmp_path, lr_controller):
     kwargs = dict(lr_controller=lr_controller, seed=3, **FAST)

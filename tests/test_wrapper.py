@@ -419,8 +419,21 @@ def test_predict_of_an_observation_dict_gives_each_agent_an_action_of_its_own_sh
     loaded = MADDPG.load(tmp_path / "model")  # no env: the shapes come with the saved layout
     again, _ = loaded.predict(observations, deterministic=True)
     assert all(np.array_equal(again[agent], actions[agent]) for agent in actions)
-    # Flat actions keep the layout's format of before (no action_shapes key).
-    assert "action_shapes" not in make_toy_env().agent_layout
+    # Flat float32 actions keep the layout's format of before (no action_shapes or action_dtypes key).
+    assert not {"action_shapes", "action_dtypes"} & set(make_toy_env().agent_layout)
+
+
+def test_predict_of_an_observation_dict_gives_each_agent_an_action_of_its_own_dtype(tmp_path):
+    from sb3_adama import MADDPG
+
+    doubles = spaces.Box(-1.0, 1.0, (2,), np.float64)
+    model = MADDPG("MlpPolicy", _SpacesEnv(action=doubles), learning_starts=8, batch_size=8)
+    assert model.policy.agent_layout["action_dtypes"] == ["float64", "float32"]
+    model.save(tmp_path / "model")
+    observations, _ = _SpacesEnv(action=doubles).reset(seed=0)
+    for acting in (model, MADDPG.load(tmp_path / "model")):  # saved with the layout
+        actions, _ = acting.predict(observations, deterministic=True)
+        assert actions["agent_0"].dtype == np.float64 and actions["agent_1"].dtype == np.float32
 
 
 @pytest.mark.parametrize("names", [[1, 0], [0, "b"]])

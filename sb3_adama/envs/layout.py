@@ -10,6 +10,8 @@ import math
 from collections.abc import Sequence
 from typing import Any
 
+import numpy as np
+
 AgentLayout = dict[str, Any]
 
 
@@ -19,6 +21,7 @@ def make_agent_layout(
     action_dims: Sequence[int],
     state_dim: int | None = None,
     action_shapes: Sequence[Sequence[int]] | None = None,
+    action_dtypes: Sequence[Any] | None = None,
 ) -> AgentLayout:
     """
     Describe a joint observation ``[o_1, ..., o_N, (state)]`` and a joint action ``[a_1, ..., a_N]``.
@@ -30,9 +33,11 @@ def make_agent_layout(
         When given, the critic sees that state; otherwise it sees the concatenated observations.
     :param action_shapes: each agent's action shape in its own env, when they are not all flat: an agent of a
         ``Box((2, 2))`` action gets its action back in that shape from ``MADDPG.predict`` of an observation dict
+    :param action_dtypes: each agent's action dtype in its own env, for the same purpose (float32 when not given)
     :return: a plain dict (JSON-stable, as SB3 saves it) with ``agents`` (list of str), ``obs_slices`` and
         ``action_slices`` (lists of ``[start, stop]`` pairs, one per agent) and ``critic_obs_slice`` (one
-        ``[start, stop]`` pair), and ``action_shapes`` (lists) only when some agent's action is not flat
+        ``[start, stop]`` pair), ``action_shapes`` (lists) only when some agent's action is not flat, and
+        ``action_dtypes`` (names, such as ``"float64"``) only when some agent's is not float32
     """
     if not (len(agents) == len(obs_dims) == len(action_dims)) or len(agents) == 0:
         raise ValueError(
@@ -61,6 +66,12 @@ def make_agent_layout(
         check_action_shapes(shapes, action_slices)
         if any(len(shape) != 1 for shape in shapes):
             layout["action_shapes"] = shapes
+    if action_dtypes is not None:
+        names = [np.dtype(dtype).name for dtype in action_dtypes]
+        if len(names) != len(action_slices):
+            raise ValueError(f"Need one action dtype per agent, got {len(names)} for {len(action_slices)} agents.")
+        if any(name != "float32" for name in names):
+            layout["action_dtypes"] = names
     return layout
 
 

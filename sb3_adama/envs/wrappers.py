@@ -226,6 +226,7 @@ class JointActionWrapper(gym.Env):
             [box.shape[0] for box in action_boxes],
             state_dim=state_dim,
             action_shapes=[space.shape for space in self._agent_action_spaces],
+            action_dtypes=[space.dtype for space in self._agent_action_spaces],
         )
         # Per step, without recomputing: each agent's action slice, shape and dtype, and each observation's slice.
         self._action_parts = [

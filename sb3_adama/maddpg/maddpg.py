@@ -22,7 +22,12 @@ from stable_baselines3.common.vec_env import VecEnv
 from torch.nn import functional as F
 
 from sb3_adama.common.callbacks import controller_values
-from sb3_adama.common.lr_controllers import LRController, check_order_and_direction, make_lr_controller
+from sb3_adama.common.lr_controllers import (
+    LRController,
+    check_order_and_direction,
+    make_lr_controller,
+    settings_for,
+)
 from sb3_adama.common.optim_directions import update_direction, update_directions
 from sb3_adama.common.utils import is_integer, is_plain_sgd
 from sb3_adama.envs.layout import layout_difference, single_agent_layout, unread_entries
@@ -261,6 +266,8 @@ class MADDPG(OffPolicyAlgorithm):
         )
         self.lr_controller = make_lr_controller(lr_controller, lr_controller_kwargs, float(learning_rate))
         self.lr_controller_kwargs = lr_controller_kwargs
+        # The alias it was built from (saved): load rebuilds the controller by it for a new learning_rate or kwargs.
+        self._lr_controller_alias = lr_controller.lower() if isinstance(lr_controller, str) else None
         self.target_update_interval = target_update_interval
         self.policy_delay = int(policy_delay)
         self.target_policy_noise = float(target_policy_noise)
@@ -321,6 +328,7 @@ class MADDPG(OffPolicyAlgorithm):
             self._set_random_state(saved_random_state)
         self.actors = self.policy.actors
         self.critic = self.policy.critic
+        self._controller_at_load()
         self.lr_controller.setup(self.policy.n_agents)
         # A controller of the user's own sets these as class attributes: checked here, not at the first update.
         check_order_and_direction(
@@ -340,6 +348,37 @@ class MADDPG(OffPolicyAlgorithm):
                 stacklevel=2,
             )
         self._apply_learning_rates()
+
+    def _controller_at_load(self) -> None:
+        """
+        At load, ``custom_objects`` or keyword arguments may change the rates, as in SB3: an ``lr_controller``
+        alias is built (with ``lr_controller_kwargs`` and ``learning_rate``, given or saved), and a new
+        ``learning_rate`` or ``lr_controller_kwargs`` alone rebuilds the saved controller's alias with them. Either
+        way the controller starts again: its running statistics (AdaMa's averages, ``m = "auto"``) are new.
+        """
+        changed = self.__dict__.pop("_lr_changed_at_load", set())
+        if isinstance(self.lr_controller, LRController) and (not changed or "lr_controller" in changed):
+            if changed:
+                self._lr_controller_alias = None  # an instance given to load, used as it is
+            return  # construction, or a load that changes no rate (the saved controller)
+        alias = self.lr_controller if isinstance(self.lr_controller, str) else self.__dict__.get("_lr_controller_alias")
+        if not isinstance(alias, str):
+            raise ValueError(
+                f"load was given {', '.join(sorted(changed))}, but this model's {type(self.lr_controller).__name__} "
+                "was given to it as an instance (or saved by an older sb3-adama), so it cannot be rebuilt with them: "
+                "pass the controller to use instead, custom_objects={'lr_controller': AdaMa(l=...)} (or an alias "
+                "with 'lr_controller_kwargs')."
+            )
+        if "learning_rate" in changed and "lr_controller_kwargs" not in changed:
+            own = settings_for(self.lr_controller_kwargs, alias.lower(), owner=alias.lower())
+            if "l" in own or {"critic_lr", "actor_lr_norm"} <= set(own):
+                raise ValueError(
+                    f"load was given learning_rate={self.learning_rate!r}, but the saved lr_controller_kwargs "
+                    f"{self.lr_controller_kwargs} set the rates themselves, so it would change nothing: pass "
+                    "custom_objects={'lr_controller_kwargs': {...}} with the new rates instead."
+                )
+        self.lr_controller = make_lr_controller(alias, self.lr_controller_kwargs, self.learning_rate)
+        self._lr_controller_alias = alias.lower()
 
     def _agent_layout_from_env(self, env: VecEnv | None = None) -> dict[str, Any]:
         env = self.env if env is None else env
@@ -372,9 +411,38 @@ class MADDPG(OffPolicyAlgorithm):
         super().set_env(env, force_reset=force_reset)
 
     @classmethod
-    def load(cls, path, env: GymEnv | None = None, *args: Any, **kwargs: Any):  # type: ignore[override]
+    def load(  # type: ignore[override]
+        cls,
+        path: str | pathlib.Path | io.BufferedIOBase,
+        env: GymEnv | None = None,
+        device: th.device | str = "auto",
+        custom_objects: dict[str, Any] | None = None,
+        print_system_info: bool = False,
+        force_reset: bool = True,
+        **kwargs: Any,
+    ):
+        """
+        SB3's ``load``. ``custom_objects`` (or keyword arguments) with ``learning_rate``, ``lr_controller`` or
+        ``lr_controller_kwargs`` give the model a new controller, built as the constructor would build it, in
+        place of the saved one (whose running statistics are then not kept); without them the saved one goes on.
+        ``learning_rate=0.0``, which rl-zoo's ``enjoy`` gives to load a model only to act, keeps the saved controller.
+        """
+        given = {**(custom_objects or {}), **kwargs}
+        changed = {"learning_rate", "lr_controller", "lr_controller_kwargs"} & set(given)
+        rate = given.get("learning_rate")
+        if "learning_rate" in changed and _is_number(rate) and rate == 0:
+            # rl-zoo's enjoy loads every model with learning_rate 0.0, a model only to act: the controller is kept.
+            changed.discard("learning_rate")
+        elif "learning_rate" in changed and not (_is_number(rate) and np.isfinite(rate) and rate > 0):
+            raise ValueError(
+                f"load was given learning_rate={rate!r}: a new rate budget l is a positive float (0.0 loads the "
+                "model with its saved controller)."
+            )
+        if changed:
+            # Read by _setup_model, which SB3's load calls once the saved attributes and these are in place.
+            kwargs["_lr_changed_at_load"] = changed
         try:
-            model = super().load(path, env, *args, **kwargs)
+            model = super().load(path, env, device, custom_objects, print_system_info, force_reset, **kwargs)
         except ValueError as error:
             if env is None or "spaces do not match" not in str(error):
                 raise
@@ -476,9 +544,10 @@ class MADDPG(OffPolicyAlgorithm):
             joint[start:stop] = own
         actions, state = super().predict(joint, state, episode_start, deterministic)
         shapes = layout.get("action_shapes") or [[stop - start] for start, stop in layout["action_slices"]]
+        dtypes = layout.get("action_dtypes") or ["float32"] * len(agents)
         return {
-            keys[agent]: actions[start:stop].reshape(shape)
-            for agent, (start, stop), shape in zip(agents, layout["action_slices"], shapes)
+            keys[agent]: actions[start:stop].reshape(shape).astype(dtype, copy=False)
+            for agent, (start, stop), shape, dtype in zip(agents, layout["action_slices"], shapes, dtypes)
         }, state
 
     # ------------------------------------------------------------------ exploration and collection
