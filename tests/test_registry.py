@@ -170,8 +170,13 @@ def test_the_algorithms_take_a_parallel_env_and_any_name_as_sb3_takes_a_gymnasiu
     expected, _ = acting.predict(joint, deterministic=True)
     assert np.array_equal(np.concatenate([actions[agent] for agent in raw.possible_agents]), expected)
     raw.step(actions)
+    # An agent that has finished (left out of the dict, as PettingZoo does) gets no action; the others the same.
+    fewer, _ = acting.predict({k: observations[k] for k in ("agent_0", "agent_2")}, deterministic=True)
+    assert sorted(fewer) == ["agent_0", "agent_2"] and all(np.array_equal(fewer[k], actions[k]) for k in fewer)
     with pytest.raises(ValueError, match=r"model's agents are \['agent_0', 'agent_1', 'agent_2'\]"):
-        acting.predict({"agent_0": observations["agent_0"]})
+        acting.predict({"agent_0": observations["agent_0"], "agent_9": observations["agent_1"]})
+    with pytest.raises(ValueError, match="model's agents are"):
+        acting.predict({})
     # Every name the package's tools take, not only Gymnasium ids: a module path, a short name.
     for name in ("sb3_adama.envs.mpe.going_together_v0", "gt"):
         named = cls("MlpPolicy", name, **small)

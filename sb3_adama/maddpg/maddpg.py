@@ -517,8 +517,9 @@ class MADDPG(OffPolicyAlgorithm):
     ) -> tuple[np.ndarray | dict[str, np.ndarray], tuple[np.ndarray, ...] | None]:
         """
         SB3's ``predict`` (the joint action for a joint observation), and for a PettingZoo parallel env's observation,
-        a dict of each agent's observation, a dict of each agent's action (in its action box and shape), to pass
-        to its ``step``. Only the agents' own observations are read: a global state the critic sees is not needed.
+        a dict of each agent's observation, a dict of each agent's action (in its action box, shape and dtype), to
+        pass to its ``step``. Only the agents' own observations are read: a global state the critic sees is not
+        needed. Agents left out of the dict (those that have finished, as PettingZoo leaves them out) get no action.
         """
         if not isinstance(observation, dict):
             return super().predict(observation, state, episode_start, deterministic)
@@ -526,15 +527,19 @@ class MADDPG(OffPolicyAlgorithm):
         agents, obs_slices = layout["agents"], layout["obs_slices"]
         # The layout keeps agents' names as text (a saved model is JSON): the env's own keys (PettingZoo allows any
         # hashable, e.g. integers) are matched by their text, and the actions are keyed by them.
+        # Agents missing from the dict (finished ones, which PettingZoo leaves out) get no action; each actor reads
+        # only its own observation, so the others' actions do not depend on them.
         keys = {str(key): key for key in observation}
-        if len(keys) != len(observation) or set(keys) != set(agents):
+        if len(keys) != len(observation) or not keys or not set(keys) <= set(agents):
             raise ValueError(
                 f"predict got a dict of observations for {sorted(keys)}, but the model's agents are {agents}: "
-                "give one observation per agent (a PettingZoo parallel env's observation dict), or the joint "
-                "observation as one array."
+                "give one observation per agent in the episode (a PettingZoo parallel env's observation dict), or "
+                "the joint observation as one array."
             )
         joint = np.zeros(self.observation_space.shape, dtype=np.float32)
         for agent, (start, stop) in zip(agents, obs_slices):
+            if agent not in keys:
+                continue
             own = np.asarray(observation[keys[agent]], dtype=np.float32).reshape(-1)
             if own.size != stop - start:
                 raise ValueError(
@@ -548,6 +553,7 @@ class MADDPG(OffPolicyAlgorithm):
         return {
             keys[agent]: actions[start:stop].reshape(shape).astype(dtype, copy=False)
             for agent, (start, stop), shape, dtype in zip(agents, layout["action_slices"], shapes, dtypes)
+            if agent in keys
         }, state
 
     # ------------------------------------------------------------------ exploration and collection
