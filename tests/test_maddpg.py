@@ -192,6 +192,25 @@ def test_load_with_new_rates_gives_the_model_a_controller_built_from_them(tmp_pa
         MADDPG.load(tmp_path / "instance.zip", custom_objects={"learning_rate": 1e-4})
     given = FixedLR(0.003, 0.004)
     assert MADDPG.load(tmp_path / "instance.zip", custom_objects={"lr_controller": given}).lr_controller is given
+    # Another alias, and the saved kwargs are the first alias's own: asked for its own, not handed them.
+    MADDPG("MlpPolicy", env, lr_controller_kwargs={"m": 5.0}, **FAST).save(tmp_path / "m.zip")
+    with pytest.raises(ValueError, match="are 'adama''s: give 'fixed''s too"):
+        MADDPG.load(tmp_path / "m.zip", custom_objects={"lr_controller": "fixed"})
+    switched = MADDPG.load(tmp_path / "m.zip", custom_objects={"lr_controller": "fixed", "lr_controller_kwargs": None})
+    assert isinstance(switched.lr_controller, FixedLR)
+
+
+@pytest.mark.parametrize("activation_fn", [th.nn.Hardsigmoid, th.nn.Hardshrink, th.nn.Softshrink, th.nn.RReLU])
+def test_order_2_with_other_piecewise_linear_activations_trains_as_order_1(activation_fn):
+    # Their action Hessian is zero, as ReLU's: said, and skipped (Hardsigmoid's has no double backward in torch).
+    kwargs = dict(policy_kwargs=dict(activation_fn=activation_fn, net_arch=[16]), seed=0, **FAST)
+    with pytest.warns(UserWarning, match="order 2 equals order 1"):
+        second = MADDPG("MlpPolicy", make_toy_env(), lr_controller_kwargs=dict(order=2), **kwargs)
+    second.learn(300)
+    first = MADDPG("MlpPolicy", make_toy_env(), **kwargs)
+    first.learn(300)
+    assert second.policy.critic_is_piecewise_linear and second.lr_controller.n_updates > 0
+    assert th.equal(flat_params(second.policy), flat_params(first.policy))
 
 
 @pytest.mark.parametrize("lr_controller", ["fixed", "adama"])
@@ -307,6 +326,16 @@ def test_bad_arguments_raise_clear_errors():
         MADDPG("MlpPolicy", env, target_update_interval=0)
     with pytest.raises(ValueError, match="lr"):
         MADDPG("MlpPolicy", env, policy_kwargs=dict(optimizer_kwargs=dict(lr=0.1)))
+    with pytest.raises(ValueError, match="maximize=True would make the critic ascend"):
+        MADDPG("MlpPolicy", env, policy_kwargs=dict(optimizer_kwargs=dict(maximize=True)))
+    # An optimizer whose update AdaMa cannot follow is said when the model is built, not at its first update.
+    nadam = dict(optimizer_class=th.optim.NAdam)
+    with pytest.raises(ValueError, match="does not know the update of NAdam"):
+        MADDPG("MlpPolicy", env, policy_kwargs=nadam)
+    MADDPG("MlpPolicy", env, policy_kwargs=nadam, lr_controller_kwargs=dict(direction="gradient"))  # along gradients
+    MADDPG("MlpPolicy", env, policy_kwargs=nadam, lr_controller="fixed")  # no contribution measured
+    with pytest.raises(ValueError, match=r"\['m'\] are not arguments of lr_controller='fixed'.*critic_lr"):
+        MADDPG("MlpPolicy", env, lr_controller="fixed", lr_controller_kwargs=dict(m=5.0))
     with pytest.raises(ValueError, match="reads beyond the observation"):
         MADDPG("MlpPolicy", env, policy_kwargs=dict(agent_layout=make_toy_env(n_agents=3).agent_layout))
     layout = env.agent_layout

@@ -181,6 +181,48 @@ def test_error_when_an_agent_leaves_without_finishing():
         env.step(env.action_space.sample())
 
 
+class _NonFiniteEnv(ToyTeamEnv):
+    """The toy team whose agent_1 observes, or earns, ``value`` from step ``at`` on (in its state too, if asked)."""
+
+    def __init__(self, value, where, at=2, **kwargs):
+        super().__init__(**kwargs)
+        self.value, self.where, self.at = value, where, at
+
+    def state(self):
+        state = super().state()
+        if self.where == "state" and self.t >= self.at:
+            state[0] = self.value
+        return state
+
+    def step(self, actions):
+        obs, rewards, terminations, truncations, infos = super().step(actions)
+        if self.t >= self.at and self.where == "observation":
+            obs["agent_1"] = np.full(obs["agent_1"].shape, self.value)  # float64: 1e39 is finite until cast
+        if self.t >= self.at and self.where == "reward":
+            rewards["agent_1"] = self.value
+        return obs, rewards, terminations, truncations, infos
+
+
+@pytest.mark.parametrize(
+    "value, where, message",
+    [
+        (np.nan, "observation", "observation of agent 'agent_1' is not finite"),
+        (np.inf, "observation", "observation of agent 'agent_1' is not finite"),
+        (1e39, "observation", "observation of agent 'agent_1' is not finite"),  # beyond float32
+        (np.nan, "reward", r"rewards of agents \['agent_1'\] are not finite \(\[nan\]\)"),
+        (-np.inf, "reward", "rewards of agents"),
+        (np.nan, "state", "state\\(\\) is not finite"),
+    ],
+)
+def test_non_finite_observations_rewards_and_states_are_refused_at_the_step(value, where, message):
+    # Unrefused, one NaN turns every network NaN at the next update, and NaN actions go to the env from then on.
+    env = JointActionWrapper(_NonFiniteEnv(value, where), append_state=where == "state")
+    env.reset(seed=0)
+    env.step(env.action_space.sample())  # step 1: finite
+    with pytest.raises(ValueError, match=message):
+        env.step(env.action_space.sample())
+
+
 class _EarlyFinishEnv(ParallelEnv):
     """
     Agent i finishes at step ``finish_at[i]`` (terminating, or truncating if ``truncate[i]``) and leaves

@@ -9,6 +9,7 @@ contributions the controller declares it needs (``needs_critic_contribution``, `
 updates, then reads :attr:`LRController.critic_lr` and :attr:`LRController.actor_lrs`.
 """
 
+import inspect
 import math
 from typing import Any, ClassVar
 
@@ -592,7 +593,7 @@ def make_lr_controller(
             half = _budget(budget, default_l) / 2
             kwargs.setdefault("critic_lr", half)
             kwargs.setdefault("actor_lr_norm", half)
-        return FixedLR(**kwargs)
+        return _built(FixedLR, name, kwargs)
 
     kwargs["l"] = _budget(kwargs.get("l"), default_l)
     switches = {"adama": {}, "adaptive_direction": {"adapt_magnitude": False}}.get(name, {"adapt_direction": False})
@@ -603,4 +604,17 @@ def make_lr_controller(
     if name == "adaptive_direction":
         kwargs.setdefault("critic_lr", kwargs["l"] / 2)
         kwargs.setdefault("actor_lr_norm", kwargs["l"] / 2)
-    return AdaMa(**kwargs)
+    return _built(AdaMa, name, kwargs)
+
+
+def _built(cls: type[LRController], name: str, kwargs: dict[str, Any]) -> LRController:
+    """``cls(**kwargs)``, an argument it does not take said with the ones it does."""
+    parameters = inspect.signature(cls.__init__).parameters
+    accepted = [key for key in parameters if key != "self"]
+    unknown = sorted(set(kwargs) - set(accepted))
+    if unknown and not any(p.kind is inspect.Parameter.VAR_KEYWORD for p in parameters.values()):
+        raise ValueError(
+            f"lr_controller_kwargs {unknown} are not arguments of lr_controller={name!r} ({cls.__name__}, which "
+            f"takes {accepted}{' and l' if cls is FixedLR else ''}): drop them, or key the kwargs by alias."
+        )
+    return cls(**kwargs)

@@ -157,6 +157,14 @@ def _check_reproducible(
             )
 
 
+def check_supported(optimizer: th.optim.Optimizer) -> None:
+    """
+    :raises ValueError: :func:`update_direction` does not know ``optimizer``'s update (said when a model is built,
+        not at its first gradient step)
+    """
+    _direction_function(optimizer)
+
+
 def _direction_function(optimizer: th.optim.Optimizer) -> Callable[..., Tensors]:
     direction_function = _DIRECTION_FUNCTIONS.get(type(optimizer))
     if direction_function is None:

@@ -267,6 +267,12 @@ class JointActionWrapper(gym.Env):
                         "observation that does not fit the space it declares."
                     )
                 joint[start:stop] = own
+                if not np.isfinite(joint[start:stop]).all():
+                    raise ValueError(
+                        f"The observation of agent {agent!r} is not finite (NaN or inf, or beyond float32): the "
+                        "networks would turn NaN at their first update. Fix the env, or clip and scale the "
+                        "observation in a wrapper of the parallel env."
+                    )
         except KeyError:
             missing = [agent for agent in self.agents if agent not in observations]
             raise ValueError(
@@ -284,6 +290,11 @@ class JointActionWrapper(gym.Env):
                     "Pass the right box as JointActionWrapper(..., state_space=spaces.Box(...))."
                 )
             joint[self._obs_size - self._state_dim :] = state
+            if not np.isfinite(joint[self._obs_size - self._state_dim :]).all():
+                raise ValueError(
+                    "The env's state() is not finite (NaN or inf, or beyond float32): the critic would turn NaN at "
+                    "its first update. Fix the env, or use append_state=False."
+                )
         return joint
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict]:
@@ -323,6 +334,12 @@ class JointActionWrapper(gym.Env):
         agent_rewards = {
             agent: float(rewards.get(agent, 0.0)) if agent in self._active else 0.0 for agent in self.agents
         }
+        bad = [agent for agent, value in agent_rewards.items() if not math.isfinite(value)]
+        if bad:
+            raise ValueError(
+                f"The rewards of agents {bad} are not finite ({[agent_rewards[agent] for agent in bad]}): the critic "
+                "would turn NaN at its first update. Fix the env, or clip its rewards in a wrapper of the parallel env."
+            )
         total = math.fsum(agent_rewards.values())
         team_reward = total if self.reward_mode == "sum" else total / len(self.agents)
         finishing = [

@@ -26,9 +26,10 @@ from sb3_adama.common.lr_controllers import (
     LRController,
     check_order_and_direction,
     make_lr_controller,
+    settings_by_alias,
     settings_for,
 )
-from sb3_adama.common.optim_directions import update_direction, update_directions
+from sb3_adama.common.optim_directions import check_supported, update_direction, update_directions
 from sb3_adama.common.utils import is_integer, is_plain_sgd
 from sb3_adama.envs.layout import layout_difference, single_agent_layout, unread_entries
 from sb3_adama.envs.registry import as_gymnasium_env
@@ -340,6 +341,11 @@ class MADDPG(OffPolicyAlgorithm):
         self._plain_sgd = all(
             is_plain_sgd(optimizer) for optimizer in (self.policy.critic_optimizer, self.policy.actors_optimizer)
         )
+        measures = self.lr_controller.needs_critic_contribution or self.lr_controller.needs_actor_contributions
+        if measures and getattr(self.lr_controller, "direction", None) == "optimizer" and not self._plain_sgd:
+            # The contributions are measured along each optimizer's own update: one it does not know fails here.
+            for optimizer in (self.policy.critic_optimizer, self.policy.actors_optimizer):
+                check_supported(optimizer)
         if getattr(self.lr_controller, "order", None) == 2 and self._hessian_is_zero:
             warnings.warn(
                 "AdaMa order=2 with a piecewise-linear critic (ReLU-like activations): the critic's action "
@@ -368,6 +374,18 @@ class MADDPG(OffPolicyAlgorithm):
                 "was given to it as an instance (or saved by an older sb3-adama), so it cannot be rebuilt with them: "
                 "pass the controller to use instead, custom_objects={'lr_controller': AdaMa(l=...)} (or an alias "
                 "with 'lr_controller_kwargs')."
+            )
+        saved = self.__dict__.get("_lr_controller_alias")
+        if (
+            "lr_controller_kwargs" not in changed
+            and self.lr_controller_kwargs
+            and settings_by_alias(self.lr_controller_kwargs) is None
+            and alias.lower() != saved
+        ):
+            raise ValueError(
+                f"load was given lr_controller={alias!r}, but the saved lr_controller_kwargs "
+                f"{self.lr_controller_kwargs} are {saved!r}'s: give {alias!r}'s too, custom_objects="
+                f"{{'lr_controller': {alias!r}, 'lr_controller_kwargs': {{...}}}} (None for its defaults)."
             )
         if "learning_rate" in changed and "lr_controller_kwargs" not in changed:
             own = settings_for(self.lr_controller_kwargs, alias.lower(), owner=alias.lower())
@@ -766,9 +784,10 @@ class MADDPG(OffPolicyAlgorithm):
             self._divergence_warned = True
             warnings.warn(
                 f"The critic's TD loss is no longer finite (update {self._n_updates}, {self.num_timesteps} env steps): "
-                "training has diverged (rewards too large for float32, or too high a rate budget), and once a NaN "
-                "reaches the networks their parameters, actions and returns stay NaN (the learning rates stay "
-                "finite). Lower the rate budget learning_rate (l), or scale the rewards.",
+                "training has diverged (rewards too large for float32, too high a rate budget, or NaN or inf in "
+                "the env's observations or rewards, which JointActionWrapper refuses and SB3's VecCheckNan finds in "
+                "other envs), and once a NaN reaches the networks their parameters, actions and returns stay NaN "
+                "(the learning rates stay finite). Lower the rate budget learning_rate (l), or scale the rewards.",
                 RuntimeWarning,
                 stacklevel=2,
             )

@@ -14,7 +14,19 @@ from sb3_adama.common.utils import is_integer
 from sb3_adama.envs.layout import AgentLayout, check_action_shapes, single_agent_layout, uncovered
 
 # Activations under which an MLP is piecewise linear in its input: its Hessian is zero almost everywhere.
-PIECEWISE_LINEAR_ACTIVATIONS = (nn.ReLU, nn.LeakyReLU, nn.PReLU, nn.ReLU6, nn.Hardtanh, nn.Identity)
+PIECEWISE_LINEAR_ACTIVATIONS = (
+    nn.ReLU,
+    nn.LeakyReLU,
+    nn.PReLU,
+    nn.RReLU,
+    nn.ReLU6,
+    nn.Hardtanh,
+    nn.Hardsigmoid,
+    nn.Hardshrink,
+    nn.Softshrink,
+    nn.Threshold,
+    nn.Identity,
+)
 
 
 def _split_net_arch(net_arch: list[int] | dict[str, list[int]] | None) -> tuple[list[int], list[int]]:
@@ -414,6 +426,11 @@ class MADDPGPolicy(BasePolicy):
         self.n_critics = int(n_critics)
         if "lr" in self.optimizer_kwargs:
             raise ValueError("Do not pass `lr` in optimizer_kwargs: MADDPG's lr_controller sets every rate.")
+        if self.optimizer_kwargs.get("maximize"):
+            raise ValueError(
+                "optimizer_kwargs maximize=True would make the critic ascend its TD loss and the actors descend "
+                "their objective: MADDPG's losses are written to be minimised. Drop maximize."
+            )
         if agent_layout is None:
             agent_layout = single_agent_layout(observation_space.shape[0], action_space.shape[0])
         self._check_layout(agent_layout)
