@@ -6,11 +6,11 @@
 #       --conf-file zoo_configs/maddpg_mujoco.yml --methods adama_adam --controller l=0.002
 #   MADDPG("MlpPolicy", env_id, **sb3_adama.envs.mamujoco.learning_kwargs("maddpg", env_id))  # from Python
 #
-# Status: the default measured over three seeds in both robots, fixed Adam three in HalfCheetah and two in Ant so far.
+# Status: the default and fixed Adam measured over three seeds in both robots; DOP under way.
 # HalfCheetah's entry is the setting the issue measured with fixed Adam (3,597 at 8e4 steps); with the default
 # controller it reaches 6,335 +- 640 at 3e5 (mean +- s.e. over three seeds; the issue's goal is 5,000), fixed Adam
 # 6,811 +- 866 (three seeds). Ant's adds TD3's refinements and Gaussian exploration, since that setting's actions saturated in
-# Ant: 1,264 +- 523 with the default (1,100, 2,241, 452: one seed of three walks), 762 +- 352 with fixed Adam (two seeds; the
+# Ant: 1,264 +- 523 with the default (1,100, 2,241, 452: one seed of three walks), 628 +- 243 with fixed Adam (three seeds; the
 # issue's goal is 2,000): Ant does not walk reliably at it.
 # docs/RESULTS.md ("Multi-agent MuJoCo that learns") says what was measured, and with which command.
 # One gradient step per env step is the cost: docs/BENCHMARKS.md ("Multi-agent MuJoCo throughput").
