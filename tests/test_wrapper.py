@@ -221,6 +221,11 @@ def test_non_finite_observations_rewards_and_states_are_refused_at_the_step(valu
     env.step(env.action_space.sample())  # step 1: finite
     with pytest.raises(ValueError, match=message):
         env.step(env.action_space.sample())
+    # After a NaN action (a policy that diverged, which MADDPG warns of) the env's answer is not its fault: passed on.
+    env.reset(seed=0)
+    env.step(env.action_space.sample())
+    obs, reward, *_ = env.step(np.full(env.action_space.shape, np.nan, np.float32))
+    assert not (np.isfinite(obs).all() and np.isfinite(reward))
 
 
 class _EarlyFinishEnv(ParallelEnv):

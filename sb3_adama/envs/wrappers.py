@@ -252,7 +252,7 @@ class JointActionWrapper(gym.Env):
         self.__dict__.setdefault("_active", set(self.agents))
         self.__dict__.setdefault("_success", {})
 
-    def _joint_obs(self, observations: dict[str, Any]) -> np.ndarray:
+    def _joint_obs(self, observations: dict[str, Any], check_finite: bool = True) -> np.ndarray:
         # A new array every call, filled in place (it shares no memory with the env's observations).
         joint = np.zeros(self._obs_size, dtype=np.float32)
         try:
@@ -267,7 +267,7 @@ class JointActionWrapper(gym.Env):
                         "observation that does not fit the space it declares."
                     )
                 joint[start:stop] = own
-                if not np.isfinite(joint[start:stop]).all():
+                if check_finite and not np.isfinite(joint[start:stop]).all():
                     raise ValueError(
                         f"The observation of agent {agent!r} is not finite (NaN or inf, or beyond float32): the "
                         "networks would turn NaN at their first update. Fix the env, or clip and scale the "
@@ -290,7 +290,7 @@ class JointActionWrapper(gym.Env):
                     "Pass the right box as JointActionWrapper(..., state_space=spaces.Box(...))."
                 )
             joint[self._obs_size - self._state_dim :] = state
-            if not np.isfinite(joint[self._obs_size - self._state_dim :]).all():
+            if check_finite and not np.isfinite(joint[self._obs_size - self._state_dim :]).all():
                 raise ValueError(
                     "The env's state() is not finite (NaN or inf, or beyond float32): the critic would turn NaN at "
                     "its first update. Fix the env, or use append_state=False."
@@ -334,8 +334,11 @@ class JointActionWrapper(gym.Env):
         agent_rewards = {
             agent: float(rewards.get(agent, 0.0)) if agent in self._active else 0.0 for agent in self.agents
         }
+        # What the env gives back is checked only for finite actions: after NaN actions (a policy that diverged,
+        # which MADDPG warns of) a NaN observation is not the env's fault, and training goes on as it did.
+        check_finite = bool(np.isfinite(action).all())
         bad = [agent for agent, value in agent_rewards.items() if not math.isfinite(value)]
-        if bad:
+        if bad and check_finite:
             raise ValueError(
                 f"The rewards of agents {bad} are not finite ({[agent_rewards[agent] for agent in bad]}): the critic "
                 "would turn NaN at its first update. Fix the env, or clip its rewards in a wrapper of the parallel env."
@@ -357,7 +360,7 @@ class JointActionWrapper(gym.Env):
                 f"Agents {absent} left the episode without terminating or truncating: an agent that leaves must "
                 "say so in `terminations` or `truncations` at the step it leaves (and give its final observation)."
             )
-        joint_obs = self._joint_obs(observations)  # the finishing agents' final observations included
+        joint_obs = self._joint_obs(observations, check_finite)  # the finishing agents' final observations included
         if self.finished_agents == "end":
             terminated = any(bool(terminations.get(agent, False)) for agent in self.agents)
             truncated = any(bool(truncations.get(agent, False)) for agent in self.agents)
