@@ -267,12 +267,6 @@ class JointActionWrapper(gym.Env):
                         "observation that does not fit the space it declares."
                     )
                 joint[start:stop] = own
-                if check_finite and not np.isfinite(joint[start:stop]).all():
-                    raise ValueError(
-                        f"The observation of agent {agent!r} is not finite (NaN or inf, or beyond float32): the "
-                        "networks would turn NaN at their first update. Fix the env, or clip and scale the "
-                        "observation in a wrapper of the parallel env."
-                    )
         except KeyError:
             missing = [agent for agent in self.agents if agent not in observations]
             raise ValueError(
@@ -290,12 +284,23 @@ class JointActionWrapper(gym.Env):
                     "Pass the right box as JointActionWrapper(..., state_space=spaces.Box(...))."
                 )
             joint[self._obs_size - self._state_dim :] = state
-            if check_finite and not np.isfinite(joint[self._obs_size - self._state_dim :]).all():
-                raise ValueError(
-                    "The env's state() is not finite (NaN or inf, or beyond float32): the critic would turn NaN at "
-                    "its first update. Fix the env, or use append_state=False."
-                )
+        if check_finite and not np.isfinite(joint).all():
+            self._refuse_non_finite(joint)
         return joint
+
+    def _refuse_non_finite(self, joint: np.ndarray) -> None:
+        """Say which part of a joint observation that is not finite came so (one check per step finds that it is)."""
+        for agent, start, stop in self._obs_parts:
+            if not np.isfinite(joint[start:stop]).all():
+                raise ValueError(
+                    f"The observation of agent {agent!r} is not finite (NaN or inf, or beyond float32): the "
+                    "networks would turn NaN at their first update. Fix the env, or clip and scale the "
+                    "observation in a wrapper of the parallel env."
+                )
+        raise ValueError(
+            "The env's state() is not finite (NaN or inf, or beyond float32): the critic would turn NaN at "
+            "its first update. Fix the env, or use append_state=False."
+        )
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict]:
         super().reset(seed=seed)
