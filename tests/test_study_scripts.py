@@ -349,3 +349,23 @@ def test_the_td3_checks_learners_take_sb3s_td3_step_but_for_the_order_of_the_cri
     assert same(pairs)  # a critic-only update is SB3's
     update(sb3, plain)
     assert same(pairs[2:3] + pairs[4:5]) and not same(pairs[:1])  # the critics' steps are, the actor's is not
+
+
+def test_the_rates_table_keeps_maddpg_and_dops_runs_of_one_method_apart(tmp_path, capsys):
+    import json
+    import sys
+
+    auto_m = load("auto_m")
+    for algo, seed, rates in (("maddpg", 0, [40.0, 1e-3, 5e-4]), ("maddpg", 1, [60.0, 3e-3, 7e-4]),
+                              ("dop", 0, [10.0, 2e-3, 1e-4])):  # fmt: skip
+        run = tmp_path / algo / "sb3_adama-HalfCheetah-2x3-v0" / "adama_adam" / f"seed_{seed}"
+        run.mkdir(parents=True)
+        settings = dict(algo=algo, env="sb3_adama/HalfCheetah-2x3-v0", method="adama_adam", seed=seed)
+        (run / "config.json").write_text(json.dumps({"settings": settings}))
+        (run / "rates.json").write_text(json.dumps({"rates": rates}))
+        (run / "done.json").write_text("{}")
+    sys.argv = ["auto_m.py", str(tmp_path), "--methods", "adama_adam"]
+    auto_m.main()
+    out = capsys.readouterr().out
+    assert "| HalfCheetah-2x3-v0 | DOP adama_adam | 1 | 10; 10–10 | – | 0.0020 | 0.0001 |" in out
+    assert "| HalfCheetah-2x3-v0 | MADDPG adama_adam | 2 | 50; 40–60 | – | 0.0020 | 0.0006 |" in out

@@ -52,24 +52,27 @@ def main() -> None:
     parser.add_argument("--methods", default="adama", help="comma-separated methods (default: %(default)s)")
     args = parser.parse_args()
     methods = args.methods.split(",")
-    rows: dict[tuple[str, str], list[tuple[float, float, float]]] = {}
+    rows: dict[tuple[str, str, str], list[tuple[float, float, float]]] = {}
     for run_dir, settings in run_folders(args.input):
         if settings["method"] not in methods or not (run_dir / "done.json").is_file():
             continue
         rates = run_rates(run_dir)
         if rates is not None:
-            rows.setdefault((settings["env"], settings["method"]), []).append(rates)
+            rows.setdefault((settings.get("algo", "maddpg"), settings["env"], settings["method"]), []).append(rates)
     print(
         "| env | method | seeds | m chosen (mean; min–max) | the paper's m | mean l_c, last 80% "
         "| mean ‖l_a‖, last 80% |"
     )
     print("|---|---|---:|---:|---:|---:|---:|")
-    order = sorted(rows, key=lambda key: (env_sort_key(key[0]), key))
-    for env, method in order:
-        values = np.array(rows[env, method])
+    # MADDPG's and DOP's runs of one method are rows of their own (named by algorithm where the stage has both).
+    algos = {algo for algo, _, _ in rows}
+    order = sorted(rows, key=lambda key: (env_sort_key(key[1]), key))
+    for algo, env, method in order:
+        values = np.array(rows[algo, env, method])
         m = values[:, 0]
+        name = f"{algo.upper()} {method}" if len(algos) > 1 else method
         print(
-            f"| {env_label(env)} | {method} | {len(values)} | {m.mean():.3g}; {m.min():.3g}–{m.max():.3g} "
+            f"| {env_label(env)} | {name} | {len(values)} | {m.mean():.3g}; {m.min():.3g}–{m.max():.3g} "
             f"| {PAPER_M.get(env, '–')} | {values[:, 1].mean():.4f} | {values[:, 2].mean():.4f} |"
         )
 
