@@ -466,3 +466,104 @@ def test_bad_n_steps_is_refused(n_steps):
 def test_an_optimizer_class_the_update_cannot_step_is_refused(optimizer_class):
     with pytest.raises(ValueError, match="optimizer_class must be a torch optimizer that steps without a closure"):
         MADDPG("MlpPolicy", make_toy_env(), policy_kwargs=dict(optimizer_class=optimizer_class), **FAST)
+
+
+class _PlainEnv(gym.Env):
+    """A one-agent Gymnasium env of given spaces, episodes of ``horizon`` steps (random observations, reward 0)."""
+
+    def __init__(self, observation_space, action_space, horizon=10):
+        self.observation_space, self.action_space, self.horizon = observation_space, action_space, horizon
+        self.received = []
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.t = 0
+        return self.observation_space.sample(), {}
+
+    def step(self, action):
+        self.received.append(np.asarray(action))
+        self.t += 1
+        return self.observation_space.sample(), 0.0, False, self.t >= self.horizon, {}
+
+
+def test_a_plain_env_with_float64_observations_trains_and_predicts_as_sb3_reads_a_box():
+    # Gymnasium's MuJoCo envs (Hopper-v5, Ant-v5) observe float64: the networks read them as float32.
+    env = _PlainEnv(gym.spaces.Box(-1, 1, (3,), np.float64), gym.spaces.Box(0.0, 5.0, (2,), np.float32))
+    model = MADDPG("MlpPolicy", env, seed=0, **{**FAST, "learning_starts": 20, "batch_size": 8})
+    model.learn(60)
+    assert model._n_updates >= 1 and np.all(np.isfinite(model.policy.parameters_to_vector()))
+    action, _ = model.predict(env.observation_space.sample(), deterministic=True)
+    assert action.shape == (2,) and np.all((action >= 0.0) & (action <= 5.0))
+
+
+@pytest.mark.parametrize(
+    "observation_space, action_space, message",
+    [
+        (gym.spaces.Box(-1, 1, (2, 3)), gym.spaces.Box(-1, 1, (2,)), "one flat Box observation.*FlattenObservation"),
+        (gym.spaces.Dict({"a": gym.spaces.Box(-1, 1, (2,))}), gym.spaces.Box(-1, 1, (2,)), "FlattenObservation"),
+        (gym.spaces.Box(-1, 1, (3,)), gym.spaces.Discrete(3), "continuous Box actions"),
+        (gym.spaces.Box(-1, 1, (3,)), gym.spaces.Box(-1, 1, (2, 2)), "one flat Box action.*Reshape"),
+        (gym.spaces.Box(-1, 1, (3,)), gym.spaces.Box(-1, 1, ()), "one flat Box action"),
+        (gym.spaces.Box(-1, 1, (3,)), gym.spaces.Box(-3, 3, (2,), np.int64), "dtype int64.*float Box"),
+        (gym.spaces.Box(-1, 1, (3,)), gym.spaces.Box(-3.4e38, 3.4e38, (2,)), "not finite in float32"),
+    ],
+    ids=["2d-observation", "dict-observation", "discrete-action", "2d-action", "scalar-action", "int-action",
+         "huge-bounds"],  # fmt: skip
+)
+def test_plain_env_spaces_the_networks_cannot_read_are_refused(observation_space, action_space, message):
+    with pytest.raises(ValueError, match=message):
+        MADDPG("MlpPolicy", _PlainEnv(observation_space, action_space))
+
+
+def test_learn_stops_at_its_budget_inside_an_episode_and_the_next_call_goes_on():
+    # SB3 with train_freq in episodes runs on to the episode's end (for ever, where episodes never end).
+    env = _PlainEnv(gym.spaces.Box(-1, 1, (3,)), gym.spaces.Box(-1, 1, (2,)), horizon=50)
+    model = MADDPG("MlpPolicy", env, seed=0, **{**FAST, "learning_starts": 5, "batch_size": 8})
+    model.learn(20)
+    assert model.num_timesteps == 20 and model._n_updates == 0  # no episode has finished: no update yet
+    model.learn(30, reset_num_timesteps=False)
+    assert model.num_timesteps == 50 and model._n_updates == 1  # the episode finished: its update
+
+
+class _RolloutCounter(BaseCallback):
+    def __init__(self):
+        super().__init__()
+        self.starts = self.ends = self.steps = 0
+
+    def _on_rollout_start(self):
+        self.starts += 1
+
+    def _on_rollout_end(self):
+        self.ends += 1
+
+    def _on_step(self):
+        self.steps += 1
+        return True
+
+
+def test_episodes_short_of_train_freq_are_carried_and_rollout_callbacks_fire_once_per_rollout():
+    # 3 envs finish 3 episodes at once; train_freq=(2, "episode"): 3 updates per 2 rounds, not round(1.5) = 2 per round.
+    horizon = 10
+    venv = DummyVecEnv([lambda: make_toy_env(horizon=horizon)] * 3)
+    model = MADDPG("MlpPolicy", venv, seed=0, train_freq=(2, "episode"), **{**FAST, "learning_starts": 0})
+    counter = _RolloutCounter()
+    model.learn(10 * 3 * horizon, callback=counter)
+    assert model._n_updates == 30 // 2  # 30 episodes
+    assert counter.steps == 10 * horizon and counter.starts == counter.ends == 10  # one rollout per round
+
+
+def test_a_learn_cut_short_leaves_no_learning_rate_trace_growing():
+    from sb3_adama import LearningRateLogger
+
+    class Boom(BaseCallback):
+        def _on_step(self):
+            if self.num_timesteps == 150:
+                raise RuntimeError("stop")
+            return True
+
+    model = MADDPG("MlpPolicy", make_toy_env(), seed=0, train_freq=1, **FAST)
+    with pytest.raises(RuntimeError, match="stop"):
+        model.learn(300, callback=[LearningRateLogger(), Boom()])
+    assert model.controller_trace is None
+    model.learn(100)
+    assert model.controller_trace is None

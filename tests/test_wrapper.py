@@ -139,6 +139,9 @@ class _SpacesEnv(ToyTeamEnv):
         return super().observation_space(agent)
 
 
+_F32_MAX = float(np.finfo(np.float32).max)
+
+
 @pytest.mark.parametrize(
     "space, message",
     [
@@ -146,8 +149,11 @@ class _SpacesEnv(ToyTeamEnv):
         (spaces.Box(-1, 1, (0,), np.float32), r"'agent_0' has an empty action space.*possible_agents"),
         (spaces.Box(-np.inf, np.inf, (2,), np.float32), r"'agent_0' has an action space with infinite bounds"),
         (spaces.Box(np.array([0.0, 0.0]), np.array([1.0, np.inf]), dtype=np.float32), "infinite bounds"),
+        # float32's largest bounds are finite, but their width is not: every scaled action would be inf.
+        (spaces.Box(-_F32_MAX, _F32_MAX, (2,), np.float32), "high - low is not finite in float32"),
+        (spaces.Box(-1e39, 1e39, (2,), np.float64), "infinite bounds"),  # finite in float64, inf in float32
     ],
-    ids=["integer", "empty", "unbounded", "half-bounded"],
+    ids=["integer", "empty", "unbounded", "half-bounded", "float32-max", "beyond-float32"],
 )
 def test_action_spaces_the_actors_cannot_act_in_are_refused_naming_the_agent(space, message):
     # An integer box would have its continuous actions cut toward zero, an empty one fails at the first exploration

@@ -59,17 +59,28 @@ def _flat_box(space: spaces.Space, what: str, agent: str) -> spaces.Box:
                 "action. Leave an agent that only observes out of possible_agents, and give its observation to "
                 "the others (or as the state, with append_state=True)."
             )
-        if not (np.all(np.isfinite(space.low)) and np.all(np.isfinite(space.high))):
+        if not bounds_are_finite(space):
             raise ValueError(
-                f"Agent {agent!r} has an action space with infinite bounds, {space}; the actors' tanh outputs are "
-                "scaled into the bounds, so they must be finite. Declare the range the env accepts, e.g. "
-                "Box(-1, 1), and scale the actions in the env."
+                f"Agent {agent!r} has an action space with infinite bounds (or bounds whose width high - low is not "
+                f"finite in float32), {space}; the actors' tanh outputs are scaled into the bounds, so they must be "
+                "finite. Declare the range the env accepts, e.g. Box(-1, 1), and scale the actions in the env."
             )
     return spaces.Box(
         low=space.low.reshape(-1).astype(np.float32),
         high=space.high.reshape(-1).astype(np.float32),
         dtype=np.float32,
     )
+
+
+def bounds_are_finite(space: spaces.Box) -> bool:
+    """
+    Whether an action box's bounds and their width are finite in float32, the precision the actions are scaled in
+    (SB3's ``unscale_action``): bounds of +-3.4e38 are finite, but their width overflows and every action is inf.
+    """
+    low, high = space.low.astype(np.float32), space.high.astype(np.float32)
+    with np.errstate(over="ignore", invalid="ignore"):
+        width = high - low
+    return bool(np.all(np.isfinite(low)) and np.all(np.isfinite(high)) and np.all(np.isfinite(width)))
 
 
 def _is_image(space: spaces.Box) -> bool:

@@ -33,6 +33,7 @@ from sb3_adama.common.optim_directions import check_supported, update_direction,
 from sb3_adama.common.utils import is_integer, is_plain_sgd
 from sb3_adama.envs.layout import layout_difference, single_agent_layout, unread_entries
 from sb3_adama.envs.registry import as_gymnasium_env
+from sb3_adama.envs.wrappers import bounds_are_finite
 from sb3_adama.maddpg.policies import MADDPGPolicy, MlpPolicy, q_values
 
 SelfMADDPG = TypeVar("SelfMADDPG", bound="MADDPG")
@@ -88,6 +89,66 @@ def _check_rates(tau: Any, gamma: Any) -> None:
         raise ValueError(f"tau must be a number in [0, 1] (the Polyak step of the targets; 1: copies), got {tau!r}.")
 
 
+class _WithinRollout:
+    """
+    A callback as SB3's ``collect_rollouts`` sees it for one vector step of a longer rollout: ``update_locals`` and
+    ``on_step`` reach the user's callbacks at every step, ``on_rollout_start`` / ``on_rollout_end`` only once per
+    rollout (MADDPG calls those itself).
+    """
+
+    def __init__(self, callback: BaseCallback) -> None:
+        self._callback = callback
+
+    def on_rollout_start(self) -> None:
+        pass
+
+    def on_rollout_end(self) -> None:
+        pass
+
+    def update_locals(self, locals_: dict[str, Any]) -> None:
+        self._callback.update_locals(locals_)
+
+    def on_step(self) -> bool:
+        return self._callback.on_step()
+
+
+def _check_spaces(observation_space: spaces.Space, action_space: spaces.Space) -> None:
+    """
+    The networks read one flat observation (of any numeric dtype, read as float32, as SB3 reads a Box) and act in
+    one flat, bounded float box. JointActionWrapper makes both of a PettingZoo env's; a plain Gymnasium env (one
+    agent) or a VecEnv must have them: said here, where SB3 would fail later in a matrix product or an assertion.
+    """
+    if not isinstance(observation_space, spaces.Box) or len(observation_space.shape) != 1:
+        raise ValueError(
+            f"MADDPG and DOP read one flat Box observation; the env's is {observation_space}. Wrap a Gymnasium env "
+            "in gymnasium.wrappers.FlattenObservation (it flattens Box, Dict and Tuple spaces) before vectorizing "
+            "it. For a PettingZoo env JointActionWrapper flattens each agent's observation: apply observation "
+            "wrappers (frame stacking, resizing) to the parallel env, inside JointActionWrapper."
+        )
+    if not isinstance(action_space, spaces.Box):
+        raise ValueError(
+            f"MADDPG and DOP act in continuous Box actions; the env's action space is {action_space}. Use the env's "
+            "continuous variant where it has one, or train discrete actions with an algorithm made for them (DQN)."
+        )
+    if len(action_space.shape) != 1 or action_space.shape[0] == 0:
+        raise ValueError(
+            f"MADDPG and DOP act in one flat Box action of at least one entry; the env's is {action_space}. Reshape "
+            "it in a gymnasium.ActionWrapper whose action_space is Box(low.reshape(-1), high.reshape(-1)) and whose "
+            "action() reshapes back."
+        )
+    if not np.issubdtype(action_space.dtype, np.floating):
+        raise ValueError(
+            f"The env's action space {action_space} is of dtype {action_space.dtype}; MADDPG and DOP act with "
+            "continuous values. Declare a float Box, and round in the env."
+        )
+    if not bounds_are_finite(action_space):
+        raise ValueError(
+            f"The env's action space {action_space} has infinite bounds (or bounds whose width high - low is not "
+            "finite in float32); the actors' tanh outputs are scaled into the bounds, so they must be finite. "
+            "Declare the range the env accepts, e.g. Box(-1, 1), and scale the actions in the env."
+        )
+
+
 def _group_dots(xs: Sequence[Sequence[th.Tensor]], ys: Sequence[Sequence[th.Tensor]]) -> np.ndarray:
     """<x_k, y_k> for each pair of parameter lists, with one synchronisation for all of them."""
     dots = [
@@ -126,7 +187,9 @@ class MADDPG(OffPolicyAlgorithm):
     :param gamma: the discount factor
     :param train_freq: update the model every ``train_freq`` steps, or pass a tuple like ``(1, "episode")``
         (the default: one update per finished episode, as the paper). With several envs, episodes finished
-        by any env count, so the update rate per episode stays the same.
+        by any env count, and those short of a whole ``train_freq`` are carried to the next update, so the update
+        rate per episode stays the same. ``learn(total_timesteps)`` stops at its budget also inside an episode
+        (SB3 would run on to the episode's end); the next ``learn(..., reset_num_timesteps=False)`` goes on.
     :param gradient_steps: gradient steps per ``train_freq`` (-1: as many as env steps collected)
     :param target_update_interval: update the targets every this many gradient steps
         (``tau=1.0, target_update_interval=20``: the paper's MPE setting; ``tau=0.02, target_update_interval=1``:
@@ -166,6 +229,8 @@ class MADDPG(OffPolicyAlgorithm):
     # (n_updates, values) of every controller step while a LearningRateLogger trains with the model, else None.
     controller_trace: list[tuple[int, dict[str, float]]] | None = None
     _divergence_warned: bool = False  # a diverged critic is said once
+    # Finished episodes not yet answered by gradient steps (train_freq in episodes), also for models saved before it.
+    _episodes_toward_update: int = 0
 
     def __init__(
         self,
@@ -286,7 +351,9 @@ class MADDPG(OffPolicyAlgorithm):
     @staticmethod
     def _wrap_env(env: GymEnv, verbose: int = 0, monitor_wrapper: bool = True) -> VecEnv:
         # SB3 wraps every env it is given here (construction, load(env=...), set_env): PettingZoo envs and names first.
-        return OffPolicyAlgorithm._wrap_env(maybe_make_env(as_gymnasium_env(env), verbose), verbose, monitor_wrapper)
+        vec_env = OffPolicyAlgorithm._wrap_env(maybe_make_env(as_gymnasium_env(env), verbose), verbose, monitor_wrapper)
+        _check_spaces(vec_env.observation_space, vec_env.action_space)
+        return vec_env
 
     def _setup_model(self) -> None:
         # SB3 adds the noise to the joint action as is: one sized for another env fails only at the first noisy step.
@@ -599,7 +666,7 @@ class MADDPG(OffPolicyAlgorithm):
             assert self._last_obs is not None, "self._last_obs was not set"
             with th.no_grad():
                 obs, _ = self.policy.obs_to_tensor(self._last_obs)
-                action = self.policy.act(obs).cpu().numpy()
+                action = self.policy.act(obs.float()).cpu().numpy()
             eps = self.exploration_rate
             scaled_action = (1.0 - eps) * action + eps * noise
             if action_noise is not None:
@@ -632,22 +699,27 @@ class MADDPG(OffPolicyAlgorithm):
         learning_starts: int = 0,
         log_interval: int | None = None,
     ) -> RolloutReturn:
-        if env.num_envs == 1 or train_freq.unit == TrainFrequencyUnit.STEP:
+        if train_freq.unit == TrainFrequencyUnit.STEP:
             return super().collect_rollouts(
                 env, callback, train_freq, replay_buffer, action_noise, learning_starts, log_interval
             )
-        # SB3 counts episodes with one env only: with several, step them together until enough episodes
-        # (from any env) have finished.
+        # Episodes as the unit: SB3 counts episodes with one env only, and runs past total_timesteps to the end of
+        # the episode (for ever, in an env whose episodes never end). Step the envs together one vector step at a
+        # time until enough episodes (from any env) have finished or this learn() call's budget is spent; the
+        # rollout callbacks still fire once per rollout, on_step at every step.
         one_step = TrainFreq(1, TrainFrequencyUnit.STEP)
+        each_step: Any = _WithinRollout(callback)  # SB3's collect_rollouts types it as a BaseCallback
+        callback.on_rollout_start()
         n_steps = n_episodes = 0
-        while n_episodes < train_freq.frequency:
+        while n_episodes < train_freq.frequency and self.num_timesteps < self._total_timesteps:
             rollout = super().collect_rollouts(
-                env, callback, one_step, replay_buffer, action_noise, learning_starts, log_interval
+                env, each_step, one_step, replay_buffer, action_noise, learning_starts, log_interval
             )
             n_steps += rollout.episode_timesteps
             n_episodes += rollout.n_episodes
             if not rollout.continue_training:
                 return RolloutReturn(n_steps, n_episodes, continue_training=False)
+        callback.on_rollout_end()
         return RolloutReturn(n_steps, n_episodes, continue_training=True)
 
     def learn(
@@ -663,6 +735,16 @@ class MADDPG(OffPolicyAlgorithm):
             total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar
         )
         callback.on_training_start(locals(), globals())
+        try:
+            self._learn_loop(total_timesteps, callback, log_interval)
+            callback.on_training_end()
+        finally:
+            # A LearningRateLogger ends the trace at the end of training; a learn() cut short (an exception, Ctrl-C)
+            # would leave it growing by one entry per controller step for the rest of the model's life.
+            self.controller_trace = None
+        return self
+
+    def _learn_loop(self, total_timesteps: int, callback: BaseCallback, log_interval: int) -> None:
         assert self.env is not None and isinstance(self.train_freq, TrainFreq)
         while self.num_timesteps < total_timesteps:
             rollout = self.collect_rollouts(
@@ -680,8 +762,6 @@ class MADDPG(OffPolicyAlgorithm):
                 gradient_steps = self._gradient_steps_for(rollout)
                 if gradient_steps > 0:
                     self.train(gradient_steps=gradient_steps, batch_size=self.batch_size)
-        callback.on_training_end()
-        return self
 
     def _gradient_steps_for(self, rollout: RolloutReturn) -> int:
         """``gradient_steps`` per ``train_freq``; with episodes as the unit, per ``frequency`` finished episodes."""
@@ -689,7 +769,11 @@ class MADDPG(OffPolicyAlgorithm):
         if self.gradient_steps < 0:
             return rollout.episode_timesteps
         if self.train_freq.unit == TrainFrequencyUnit.EPISODE:
-            return self.gradient_steps * max(1, round(rollout.n_episodes / self.train_freq.frequency))
+            # Episodes short of a whole frequency (several envs finish k at once; a learn() call's budget ends inside
+            # an episode) are carried to the next rollout, so the rate stays gradient_steps per frequency episodes.
+            episodes = self._episodes_toward_update + rollout.n_episodes
+            self._episodes_toward_update = episodes % self.train_freq.frequency
+            return self.gradient_steps * (episodes // self.train_freq.frequency)
         return self.gradient_steps
 
     # ------------------------------------------------------------------ the update
@@ -735,11 +819,13 @@ class MADDPG(OffPolicyAlgorithm):
             self._n_updates += 1
             data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[union-attr]
             discounts = data.discounts if data.discounts is not None else self.gamma
+            # An env's float64 (or integer) observations are read as float32, as SB3 reads a Box (a no-op for float32).
+            obs, next_obs = data.observations.float(), data.next_observations.float()
 
             # TD target y = r + gamma (1 - done) Q^-(o', pi^-(o')) and TD loss delta(phi) (Section 3.1); with several
             # critics, y takes the least of their targets and delta sums their losses (TD3's clipped double Q).
-            target_q = self._td_target(data.next_observations, data.rewards, data.dones, discounts)
-            current_q = q_values(self.critic, data.observations, data.actions)
+            target_q = self._td_target(next_obs, data.rewards, data.dones, discounts)
+            current_q = q_values(self.critic, obs, data.actions)
             losses = [F.mse_loss(q, target_q) for q in current_q]
             critic_loss = sum(losses[1:], losses[0])
             critic_grads = th.autograd.grad(critic_loss, critic_params)
@@ -751,7 +837,7 @@ class MADDPG(OffPolicyAlgorithm):
                 # -g_i, what the optimizers descend) and the contributions the controller asks for, all at the
                 # pre-update parameters: the critic's c (eq. 2) and the actors' d (eq. 1 or 3).
                 objective, descent_grads, critic_contribution, actor_contributions = (
-                    self._actor_gradients_and_contributions(data.observations, critic_grads)
+                    self._actor_gradients_and_contributions(obs, critic_grads)
                 )
 
                 # Learning-rate step: eq. (2) for l_c and ||l_a||, then eq. (1) or (3) for the direction of l_a.
