@@ -666,7 +666,7 @@ class MADDPG(OffPolicyAlgorithm):
             assert self._last_obs is not None, "self._last_obs was not set"
             with th.no_grad():
                 obs, _ = self.policy.obs_to_tensor(self._last_obs)
-                action = self.policy.act(obs.float()).cpu().numpy()
+                action = self.policy.act(obs).cpu().numpy()
             eps = self.exploration_rate
             scaled_action = (1.0 - eps) * action + eps * noise
             if action_noise is not None:

@@ -558,9 +558,15 @@ class MADDPGPolicy(BasePolicy):
     def target_action(self, obs: th.Tensor) -> th.Tensor:
         return self.joint_action(self.actors_target, obs, self.agent_layout["obs_slices"])
 
+    def obs_to_tensor(self, observation: Any) -> tuple[th.Tensor, bool]:
+        # The one way in from numpy (predict, and MADDPG's exploration): an env's float64 (or integer) observations
+        # are read as float32, as SB3 reads a Box (a no-op for float32).
+        obs, vectorized = super().obs_to_tensor(observation)
+        return obs.float(), vectorized  # type: ignore[union-attr]
+
     def _predict(self, observation: PyTorchObs, deterministic: bool = True) -> th.Tensor:
         # Exploration noise is added by MADDPG while collecting; the policy itself is deterministic.
-        return self.act(observation.float())  # type: ignore[union-attr]
+        return self.act(observation)  # type: ignore[arg-type]
 
     def set_training_mode(self, mode: bool) -> None:
         self.actors.train(mode)
