@@ -328,6 +328,10 @@ def test_bad_arguments_raise_clear_errors():
         MADDPG("MlpPolicy", env, policy_kwargs=dict(optimizer_kwargs=dict(lr=0.1)))
     with pytest.raises(ValueError, match="maximize=True would make the critic ascend"):
         MADDPG("MlpPolicy", env, policy_kwargs=dict(optimizer_kwargs=dict(maximize=True)))
+    # SB3's features-extractor arguments are named with what to do, for MADDPG and DOP alike.
+    for algo in (MADDPG, DOP):
+        with pytest.raises(ValueError, match="no features extractor"):
+            algo("MlpPolicy", env, policy_kwargs=dict(features_extractor_kwargs=dict(features_dim=8)))
     # An optimizer whose update AdaMa cannot follow is said when the model is built, not at its first update.
     nadam = dict(optimizer_class=th.optim.NAdam)
     with pytest.raises(ValueError, match="does not know the update of NAdam"):

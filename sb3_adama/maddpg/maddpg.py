@@ -158,6 +158,10 @@ def _group_dots(xs: Sequence[Sequence[th.Tensor]], ys: Sequence[Sequence[th.Tens
     return th.stack(dots).cpu().numpy().astype(np.float64)
 
 
+# SB3's policy arguments for a features extractor, which MADDPG's per-agent networks do not have.
+_FEATURES_EXTRACTOR_KWARGS = {"features_extractor_class", "features_extractor_kwargs", "share_features_extractor"}
+
+
 class MADDPG(OffPolicyAlgorithm):
     """
     Single-critic MADDPG whose learning rates come from a controller, by default AdaMa.
@@ -364,6 +368,14 @@ class MADDPG(OffPolicyAlgorithm):
                 f"action_noise {self.action_noise} has {np.shape(noise_mean)[-1]} entries, the env's joint action "
                 f"{n_actions}: build it for this env, for example NormalActionNoise(np.zeros({n_actions}), "
                 f"0.1 * np.ones({n_actions}))."
+            )
+        extractor_kwargs = sorted(set(self.policy_kwargs) & _FEATURES_EXTRACTOR_KWARGS)
+        if extractor_kwargs:
+            raise ValueError(
+                f"policy_kwargs {extractor_kwargs}: MADDPG has no features extractor, each actor reads its agent's "
+                "slice of the flat observation and the critic its own slice, through MLPs (net_arch, activation_fn). "
+                "Drop these; to encode an agent's observation first (images, dicts), wrap each agent's observation "
+                "on the PettingZoo env so that it becomes a flat Box."
             )
         saved_random_state = self.__dict__.pop("_saved_random_state", None)
         seed = self.seed
