@@ -208,6 +208,20 @@ def test_checkpoints_keep_at_most_two_and_only_the_filled_buffer(tmp_path):
     assert progress["budget"] == 2400 and progress["steps_per_second"] > 0 and progress["eta_seconds"] is not None
 
 
+def test_a_continued_run_says_where_it_starts_until_it_has_a_rate(tmp_path):
+    spec = interrupted("gt", tmp_path, steps=1800)
+    def progress():
+        return json.loads((spec.path / "progress.json").read_text())
+    resumed_at = checkpoint_steps(spec.path / "checkpoint" / "state.json")
+    assert progress()["timesteps"] == 1800 > resumed_at  # its evaluation after the checkpoint it continues from
+    seen = []
+    run_one(spec, report=lambda increment, latest=None: seen.append(progress()))
+    assert seen[0]["timesteps"] == resumed_at  # not the steps the interrupted process made after its checkpoint
+    assert seen[0]["steps_per_second"] is None and seen[0]["eta_seconds"] is None
+    assert seen[0]["latest_eval_return"] is not None
+    assert progress()["timesteps"] == 2400 and progress()["steps_per_second"] > 0 and progress()["eta_seconds"] == 0
+
+
 def test_a_run_another_process_is_training_is_left_to_it(tmp_path, capsys):
     from sb3_adama.experiments.runner import RunBusyError, _training_lock, run_experiments
 

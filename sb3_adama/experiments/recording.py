@@ -86,6 +86,10 @@ class EvaluationRecorder(BaseCallback):
     def _on_training_start(self) -> None:
         if not self.records:
             self._evaluate()
+        else:
+            # Continued from a checkpoint: progress.json may still tell of steps the interrupted process made after
+            # it (on another machine, a later evaluation); it tells where this process starts until it has a rate.
+            self._write_progress(self.records[-1])
 
     def _on_step(self) -> bool:
         self.episodes += int(np.sum(self.locals["dones"]))
@@ -122,14 +126,15 @@ class EvaluationRecorder(BaseCallback):
     def _write_progress(self, record: dict[str, float]) -> None:
         """``progress.json`` beside the CSV: how far the run is, how fast it goes, its latest return, time left."""
         seconds = time.time() - self._start
-        rate = (self.num_timesteps - self._steps_at_start) / seconds if seconds > 0 else 0.0
+        steps = self.num_timesteps - self._steps_at_start
+        rate = steps / seconds if steps > 0 and seconds > 0 else None  # None: no step taken by this process yet
         left = max(self.budget - self.num_timesteps, 0)
         progress = {
             "timesteps": int(self.num_timesteps),
             "budget": int(self.budget),
-            "steps_per_second": round(rate, 1),
+            "steps_per_second": round(rate, 1) if rate is not None else None,
             "latest_eval_return": record["mean_return"],
-            "eta_seconds": round(left / rate) if rate > 0 else None,
+            "eta_seconds": round(left / rate) if rate is not None else None,
             "updated": time.strftime("%Y-%m-%dT%H:%M:%S"),
         }
         write_atomic(self.path.with_name("progress.json"), json.dumps(progress, indent=2))

@@ -8,7 +8,7 @@ A run lives in ``OUTPUT/<algo>/<env>/<method>/seed_<k>/``:
   ``LearningRateLogger``, ``lr/...`` and ``adama/...`` at every gradient step)
 - ``evaluations.csv``: the periodic deterministic evaluations (mean team return over the evaluation episodes)
 - ``progress.json``: at every evaluation, the env steps done, steps per second, the latest evaluation return and
-  an estimate of the time left
+  an estimate of the time left (null until the process has a rate: at the start, and where it continues a checkpoint)
 - ``checkpoint/`` (and ``checkpoint.prev/``) while it trains: every ``checkpoint_freq`` env steps, everything to
   continue from (:mod:`sb3_adama.experiments.checkpoints`); removed once the run is finished; and
   ``checkpoint.portable/`` where ``python -m sb3_adama.experiments portable`` made one: a small copy that another
