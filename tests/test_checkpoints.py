@@ -124,7 +124,7 @@ class StopAfter:
     def __init__(self, steps: int) -> None:
         self.steps, self.done = steps, 0
 
-    def __call__(self, increment: int, latest: float | None = None) -> None:
+    def __call__(self, increment: int, latest: float | None = None, continued: bool = False) -> None:
         self.done += increment
         if self.done >= self.steps:
             raise KeyboardInterrupt
@@ -214,11 +214,18 @@ def test_a_continued_run_says_where_it_starts_until_it_has_a_rate(tmp_path):
         return json.loads((spec.path / "progress.json").read_text())
     resumed_at = checkpoint_steps(spec.path / "checkpoint" / "state.json")
     assert progress()["timesteps"] == 1800 > resumed_at  # its evaluation after the checkpoint it continues from
-    seen = []
-    run_one(spec, report=lambda increment, latest=None: seen.append(progress()))
+    seen, reports = [], []
+    def report(increment, latest, continued=False):
+        seen.append(progress())
+        reports.append((increment, latest, continued))
+    run_one(spec, report=report)
     assert seen[0]["timesteps"] == resumed_at  # not the steps the interrupted process made after its checkpoint
     assert seen[0]["steps_per_second"] is None and seen[0]["eta_seconds"] is None
     assert seen[0]["latest_eval_return"] is not None
+    # The progress bar is handed the steps trained before the checkpoint first, as done but not part of its rate.
+    assert reports[0] == (resumed_at, seen[0]["latest_eval_return"], True)
+    assert not any(continued for _, _, continued in reports[1:])
+    assert sum(increment for increment, _, _ in reports) == 2400
     assert progress()["timesteps"] == 2400 and progress()["steps_per_second"] > 0 and progress()["eta_seconds"] == 0
 
 

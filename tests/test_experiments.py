@@ -274,6 +274,26 @@ def test_the_progress_bar_shows_the_latest_evaluation_return(tmp_path, capsys):
     assert {float(value) for value in shown} <= {float(f"{float(row.split(',')[2]):.4g}") for row in evaluations}
 
 
+def test_the_bar_rates_a_continued_run_by_the_steps_it_trains_not_those_before_its_checkpoint():
+    import io
+
+    from tqdm import tqdm
+
+    from sb3_adama.experiments.runner import _progress_report
+
+    bar = tqdm(total=3000, file=io.StringIO(), mininterval=0.01)
+    report = _progress_report(bar, "run")
+    report(2000, 5.0, continued=True)  # trained before the checkpoint, by an earlier process
+    time.sleep(0.05)
+    report(10, 5.0)
+    bar_state = bar.format_dict
+    assert bar_state["n"] == 2010 and "run: eval 5" in bar_state["postfix"]
+    steps_per_second = bar_state["rate"] or (bar_state["n"] - bar_state["initial"]) / bar_state["elapsed"]
+    # The rate (and so the time left) comes from the 10 steps trained in this process, not from 2010.
+    assert steps_per_second * bar_state["elapsed"] < 100
+    bar.close()
+
+
 def test_gaussian_action_noise_from_a_config_as_rl_zoo_reads_it(tmp_path):
     from stable_baselines3.common.noise import NormalActionNoise
 

@@ -143,17 +143,23 @@ class EvaluationRecorder(BaseCallback):
 class ProgressReporter(BaseCallback):
     """
     Hands the env steps done so far to ``report`` (as increments), about every hundredth of the budget, with the
-    latest evaluation return of ``recorder`` (None before the first).
+    latest evaluation return of ``recorder`` (None before the first). A run continued from a checkpoint first hands
+    over the steps trained before it, with ``continued=True``: done, but not by this process (no part of its rate).
     """
 
     def __init__(
-        self, report: Callable[[int, float | None], None], every: int, recorder: EvaluationRecorder | None = None
+        self, report: Callable[..., None], every: int, recorder: EvaluationRecorder | None = None
     ) -> None:
         super().__init__()
         self.report = report
         self.recorder = recorder
         self.every = max(1, every)
         self._reported = 0
+
+    def _on_training_start(self) -> None:
+        if self.num_timesteps > self._reported:
+            self.report(self.num_timesteps - self._reported, self._latest(), continued=True)
+            self._reported = self.num_timesteps
 
     def _on_step(self) -> bool:
         if self.num_timesteps - self._reported >= self.every:

@@ -180,7 +180,7 @@ def _training_lock(spec: RunSpec, wait: bool = False):
 
 
 def run_one(
-    spec: RunSpec, report: Callable[[int, float | None], None] | None = None, wait: bool = False
+    spec: RunSpec, report: Callable[..., None] | None = None, wait: bool = False
 ) -> dict[str, Any]:
     """
     Train one run, unless it is finished: then return its summary. An interrupted run continues from its last
@@ -190,7 +190,7 @@ def run_one(
 
     :param spec: the run
     :param report: called with increments of env steps and the latest evaluation return while training (for a
-        progress bar)
+        progress bar); a continued run's steps before its checkpoint come first, with ``continued=True``
     :param wait: when another process trains the run, wait for it to let go, then return the run's summary if it
         finished, else go on from its last checkpoint (a grid's re-queued trial, whose first worker may still be at
         it)
@@ -206,7 +206,7 @@ def run_one(
         return _train(spec, report)
 
 
-def _train(spec: RunSpec, report: Callable[[int, float | None], None] | None) -> dict[str, Any]:
+def _train(spec: RunSpec, report: Callable[..., None] | None) -> dict[str, Any]:
     """:func:`run_one`'s training, under the run's lock."""
     settings = spec.settings()
     checkpoint = None
@@ -328,7 +328,7 @@ def _init_worker(progress: Any) -> None:
 
 
 def _run_in_worker(spec: RunSpec, index: int) -> dict[str, Any]:
-    return run_one(spec, report=lambda steps, latest: _progress.put((index, steps, latest)))
+    return run_one(spec, report=lambda steps, latest, continued=False: _progress.put((index, steps, latest, continued)))
 
 
 def check_output_folder(output: str | pathlib.Path) -> None:
@@ -457,11 +457,23 @@ def _run_in_pool(
         _drain(progress, bar, specs)
 
 
-def _progress_report(bar: Any, name: str) -> Callable[[int, float | None], None]:
-    """A run's report to the progress bar: its env steps (the bar's rate and time left follow), its latest return."""
+def _progress_report(bar: Any, name: str) -> Callable[..., None]:
+    """
+    A run's report to the progress bar: its env steps (the bar's rate and time left follow), its latest return. The
+    steps a continued run trained before its checkpoint (``continued``) move the bar without entering its rate.
+    """
 
-    def report(steps: int, latest: float | None) -> None:
-        bar.update(steps)
+    def report(steps: int, latest: float | None, continued: bool = False) -> None:
+        if bar.disable:  # --no-progress-bar: a disabled tqdm keeps no counts
+            return
+        if continued:
+            # tqdm's rate counts from `initial` and from the last printed count: both move with the bar.
+            bar.initial += steps
+            bar.last_print_n += steps
+            bar.n += steps
+            bar.refresh()
+        else:
+            bar.update(steps)
         if latest is not None:
             bar.set_postfix_str(f"{name}: eval {latest:.4g}", refresh=False)
 
@@ -471,7 +483,7 @@ def _progress_report(bar: Any, name: str) -> Callable[[int, float | None], None]
 def _drain(progress: Any, bar: Any, specs: Sequence[RunSpec]) -> None:
     while True:
         try:
-            index, steps, latest = progress.get_nowait()
+            index, steps, latest, continued = progress.get_nowait()
         except queue.Empty:
             return
-        _progress_report(bar, specs[index].name)(steps, latest)
+        _progress_report(bar, specs[index].name)(steps, latest, continued)
