@@ -86,9 +86,10 @@ class EvaluationRecorder(BaseCallback):
     def _on_training_start(self) -> None:
         if not self.records:
             self._evaluate()
-        else:
-            # Continued from a checkpoint: progress.json may still tell of steps the interrupted process made after
-            # it (on another machine, a later evaluation); it tells where this process starts until it has a rate.
+        elif self.num_timesteps == self._steps_at_start:
+            # Continued from a checkpoint (not the next piece of this process's training between checkpoints):
+            # progress.json may still tell of steps the interrupted process made after it (on another machine, a
+            # later evaluation); it tells where this process starts until it has a rate.
             self._write_progress(self.records[-1])
 
     def _on_step(self) -> bool:

@@ -372,8 +372,9 @@ class MADDPG(OffPolicyAlgorithm):
         extractor_kwargs = sorted(set(self.policy_kwargs) & _FEATURES_EXTRACTOR_KWARGS)
         if extractor_kwargs:
             raise ValueError(
-                f"policy_kwargs {extractor_kwargs}: MADDPG has no features extractor, each actor reads its agent's "
-                "slice of the flat observation and the critic its own slice, through MLPs (net_arch, activation_fn). "
+                f"policy_kwargs {extractor_kwargs}: {type(self).__name__} has no features extractor, each actor "
+                "reads its agent's slice of the flat observation and the critic its own slice, through MLPs "
+                "(net_arch, activation_fn). "
                 "Drop these; to encode an agent's observation first (images, dicts), wrap each agent's observation "
                 "on the PettingZoo env so that it becomes a flat Box."
             )
