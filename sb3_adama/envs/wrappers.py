@@ -61,15 +61,22 @@ def _flat_box(space: spaces.Space, what: str, agent: str) -> spaces.Box:
             )
         if not bounds_are_finite(space):
             raise ValueError(
-                f"Agent {agent!r} has an action space with infinite bounds (or bounds whose width high - low is not "
-                f"finite in float32), {space}; the actors' tanh outputs are scaled into the bounds, so they must be "
-                "finite. Declare the range the env accepts, e.g. Box(-1, 1), and scale the actions in the env."
+                f"Agent {agent!r} has an action space with {UNBOUNDED_ACTIONS}, {space}; {BOUNDED_ACTIONS_ADVICE}"
             )
     return spaces.Box(
         low=space.low.reshape(-1).astype(np.float32),
         high=space.high.reshape(-1).astype(np.float32),
         dtype=np.float32,
     )
+
+
+# What an action box whose bounds fail bounds_are_finite is, and what to do (JointActionWrapper's per-agent check and
+# MADDPG's for a plain env).
+UNBOUNDED_ACTIONS = "infinite bounds (or bounds whose width high - low is not finite in float32)"
+BOUNDED_ACTIONS_ADVICE = (
+    "the actors' tanh outputs are scaled into the bounds, so they must be finite. Declare the range the env accepts, "
+    "e.g. Box(-1, 1), and scale the actions in the env."
+)
 
 
 def bounds_are_finite(space: spaces.Box) -> bool:

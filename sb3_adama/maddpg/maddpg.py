@@ -33,7 +33,7 @@ from sb3_adama.common.optim_directions import check_supported, update_direction,
 from sb3_adama.common.utils import is_integer, is_plain_sgd
 from sb3_adama.envs.layout import layout_difference, single_agent_layout, unread_entries
 from sb3_adama.envs.registry import as_gymnasium_env
-from sb3_adama.envs.wrappers import bounds_are_finite
+from sb3_adama.envs.wrappers import BOUNDED_ACTIONS_ADVICE, UNBOUNDED_ACTIONS, bounds_are_finite
 from sb3_adama.maddpg.policies import MADDPGPolicy, MlpPolicy, q_values
 
 SelfMADDPG = TypeVar("SelfMADDPG", bound="MADDPG")
@@ -143,9 +143,7 @@ def _check_spaces(observation_space: spaces.Space, action_space: spaces.Space) -
         )
     if not bounds_are_finite(action_space):
         raise ValueError(
-            f"The env's action space {action_space} has infinite bounds (or bounds whose width high - low is not "
-            "finite in float32); the actors' tanh outputs are scaled into the bounds, so they must be finite. "
-            "Declare the range the env accepts, e.g. Box(-1, 1), and scale the actions in the env."
+            f"The env's action space {action_space} has {UNBOUNDED_ACTIONS}; {BOUNDED_ACTIONS_ADVICE}"
         )
 
 
