@@ -227,7 +227,12 @@ def _with_config(args: list[str], scratch: pathlib.Path) -> list[str]:
     if not isinstance(entry, dict):  # rl-zoo would fail on it inside its own code, with a TypeError
         raise ValueError(
             f"The entry {key or 'default'!r} of {known.conf_file} is {entry!r}, not a mapping of hyperparameters: "
-            "give it at least one (for the defaults, e.g. `policy: MlpPolicy`)."
+            "give it at least its budget, which rl-zoo needs (for the defaults: `n_timesteps: 100000`)."
+        )
+    if "n_timesteps" not in entry:  # rl-zoo deletes the key, -n or not: a KeyError inside its own code
+        raise ValueError(
+            f"The entry {key or 'default'!r} of {known.conf_file} has no n_timesteps: rl-zoo needs one in the entry "
+            "(its training budget in env steps; -n replaces it), e.g. `n_timesteps: 100000`."
         )
     env_kwargs = entry.get("env_kwargs")
     # The command line's env kwargs (--env-kwargs, or env_kwargs in -params) are rl-zoo's to apply to both envs.

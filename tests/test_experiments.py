@@ -372,7 +372,10 @@ def test_a_bad_run_option_is_refused_before_any_run_folder_is_made(option, value
 
 @pytest.mark.parametrize(
     "entry, message",
-    [("", "A config entry needs n_timesteps"), (" 3", "must be a mapping of hyperparameters, got 3")],
+    [
+        ("", "has no n_timesteps (its training budget in env steps): add one, or give the budget with --timesteps"),
+        (" 3", "must be a mapping of hyperparameters, got 3"),
+    ],
     ids=["empty", "scalar"],
 )
 def test_a_config_entry_without_hyperparameters_is_refused_in_one_line(entry, message, tmp_path, capsys):
@@ -385,6 +388,18 @@ def test_a_config_entry_without_hyperparameters_is_refused_in_one_line(entry, me
         main(argv)
     err = capsys.readouterr().err
     assert refused.value.code == 2 and message in err and "Traceback" not in err
+
+
+def test_an_entry_without_a_budget_takes_it_from_timesteps_and_a_missing_entry_says_how_to_add_one(tmp_path):
+    conf = tmp_path / "conf.yml"
+    conf.write_text("gt: {batch_size: 32}\n")
+    (spec,) = plan_runs("maddpg", [GT], {GT: ["adama"]}, [0], tmp_path / "out", conf_file=conf, timesteps=300)
+    assert spec.timesteps == 300 and spec.constructor_kwargs()["batch_size"] == 32
+    with pytest.raises(ValueError, match="has no n_timesteps"):
+        plan_runs("maddpg", [GT], {GT: ["adama"]}, [0], tmp_path / "out", conf_file=conf)
+    cl = "sb3_adama/Clustering-v0"
+    with pytest.raises(ValueError, match=f"'{cl}': {{n_timesteps: 100000}} .* --conf-file, or .* sb3_adama.train"):
+        plan_runs("maddpg", [cl], {cl: ["adama"]}, [0], tmp_path / "out", conf_file=conf, timesteps=300)
 
 
 def test_an_unfinished_run_of_other_settings_is_refused_and_its_checkpoint_kept(tmp_path, capsys):

@@ -108,7 +108,11 @@ def entry_key(entries: dict[Any, Any], env_id: str, conf_file: str | pathlib.Pat
 
 def no_entry_error(conf_file: str | pathlib.Path, env_id: str, entries: dict[Any, Any]) -> ValueError:
     """The error for a config without ``env_id``'s entry, with the entries it has."""
-    return ValueError(f"{conf_file} has no entry for {env_id!r}; its entries are {sorted(map(str, entries))}.")
+    return ValueError(
+        f"{conf_file} has no entry for {env_id!r}; its entries are {sorted(map(str, entries))}. Give the env an "
+        f"entry in a config of your own ({env_id!r}: {{n_timesteps: 100000}} for the defaults) and pass it "
+        "with --conf-file, or train it without a config: python -m sb3_adama.train --env ..."
+    )
 
 
 def find_entry(conf_file: str | pathlib.Path, env_id: str) -> tuple[str, dict[str, Any]]:
@@ -137,7 +141,7 @@ def load_entry(conf_file: str | pathlib.Path, env_id: str) -> dict[str, Any]:
 class EntrySettings:
     """One config entry split as rl-zoo splits it."""
 
-    n_timesteps: int
+    n_timesteps: int | None  # None where the entry has none
     n_envs: int
     env_kwargs: dict[str, Any]
     # Arguments of the algorithm's constructor (objects, not strings), ``policy`` included.
@@ -174,9 +178,8 @@ def split_entry(entry: dict[str, Any]) -> EntrySettings:
             f"The experiment runner does not support the rl-zoo keys {unsupported}: train such an entry with "
             "`python -m sb3_adama.zoo train`, or remove them."
         )
-    if "n_timesteps" not in entry:
-        raise ValueError("A config entry needs n_timesteps (its training budget in env steps).")
-    n_timesteps = int(float(entry.pop("n_timesteps")))
+    n_timesteps = entry.pop("n_timesteps", None)  # None: the budget has to come from the command line
+    n_timesteps = None if n_timesteps is None else int(float(n_timesteps))
     n_envs = int(entry.pop("n_envs", 1))
     env_kwargs = dict(entry.pop("env_kwargs", None) or {})
     entry.pop("callback", None)

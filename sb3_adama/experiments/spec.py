@@ -206,6 +206,11 @@ def plan_runs(
         with_action_noise(model_kwargs, 1)  # a wrong noise_type or noise_std is said now, before any run trains
         n_agents = _count_agents(env_id, entry.env_kwargs)
         # None is "not given" (the entry's budget, 50 evaluations); 0 is a value, and refused.
+        if timesteps is None and entry.n_timesteps is None:
+            raise ValueError(
+                f"The config entry of {env_id!r} in {conf_file} has no n_timesteps (its training budget in env "
+                "steps): add one, or give the budget with --timesteps."
+            )
         budget = int(entry.n_timesteps if timesteps is None else timesteps)
         frequency = int(max(1, budget // 50) if eval_freq is None else eval_freq)
         if budget < 1 or frequency < 1 or eval_episodes < 1:
