@@ -6,9 +6,10 @@
 #       --conf-file zoo_configs/dop_mujoco.yml --methods adama_adam --controller l=0.002
 #   DOP("MlpPolicy", env_id, **sb3_adama.envs.mamujoco.learning_kwargs("dop", env_id))  # from Python
 #
-# Status: under way. HalfCheetah with the default controller, two seeds of three: 2,708 and 628 at 3e5 steps, below
-# the issue's goal of 5,000 and below every MADDPG run at the same setting (5,218 to 8,540:
-# zoo_configs/maddpg_mujoco.yml); seed 2 at 6,462 at 1.5e5, above them all at that step. Ant, seed 0: 2,637 at 2.5e5.
+# Status: HalfCheetah with the default controller, three seeds: 3,763 +- 2,180 at 3e5 steps (2,708, 628 and 7,953),
+# below the issue's goal of 5,000; two seeds below every MADDPG run at the same setting (5,218 to 8,540:
+# zoo_configs/maddpg_mujoco.yml), one above all of them but one. Ant, seed 0: 2,907 at 3e5, above the goal's 2,000
+# and every MADDPG run in Ant (seeds 1 and 2 under way).
 # HalfCheetah's entry is the setting the issue measured with MADDPG and fixed Adam (3,597 at 8e4 steps, one seed);
 # Ant's adds TD3's refinements and Gaussian exploration, since that setting's actions saturated in Ant.
 # docs/RESULTS.md ("Multi-agent MuJoCo that learns") says what was measured.
