@@ -227,12 +227,21 @@ def _with_config(args: list[str], scratch: pathlib.Path) -> list[str]:
     if not isinstance(entry, dict):  # rl-zoo would fail on it inside its own code, with a TypeError
         raise ValueError(
             f"The entry {key or 'default'!r} of {known.conf_file} is {entry!r}, not a mapping of hyperparameters: "
-            "give it at least its budget, which rl-zoo needs (for the defaults: `n_timesteps: 100000`)."
+            "give it what rl-zoo needs (for the defaults: `{n_timesteps: 100000, policy: MlpPolicy}`)."
         )
-    if "n_timesteps" not in entry:  # rl-zoo deletes the key, -n or not: a KeyError inside its own code
+    # rl-zoo deletes n_timesteps, -n or not (a KeyError inside its code), and passes policy on (a TypeError without).
+    missing = [name for name in ("n_timesteps", "policy") if name not in entry]
+    if missing:
         raise ValueError(
-            f"The entry {key or 'default'!r} of {known.conf_file} has no n_timesteps: rl-zoo needs one in the entry "
-            "(its training budget in env steps; -n replaces it), e.g. `n_timesteps: 100000`."
+            f"The entry {key or 'default'!r} of {known.conf_file} has no {' and no '.join(missing)}: rl-zoo needs "
+            "both in the entry (n_timesteps is the training budget in env steps, which -n replaces), e.g. "
+            "`n_timesteps: 100000` and `policy: MlpPolicy`."
+        )
+    if isinstance(entry.get("learning_rate"), str):  # rl-zoo's lin_ schedules: the constructor refuses them
+        raise ValueError(
+            f"The entry {key or 'default'!r} of {known.conf_file} has learning_rate {entry['learning_rate']!r}: "
+            f"{known.algo}'s learning_rate is its controller's rate budget, a number (e.g. `learning_rate: 0.002`), "
+            "not a schedule."
         )
     env_kwargs = entry.get("env_kwargs")
     # The command line's env kwargs (--env-kwargs, or env_kwargs in -params) are rl-zoo's to apply to both envs.

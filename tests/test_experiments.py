@@ -398,7 +398,8 @@ def test_an_entry_without_a_budget_takes_it_from_timesteps_and_a_missing_entry_s
     with pytest.raises(ValueError, match="has no n_timesteps"):
         plan_runs("maddpg", [GT], {GT: ["adama"]}, [0], tmp_path / "out", conf_file=conf)
     cl = "sb3_adama/Clustering-v0"
-    with pytest.raises(ValueError, match=f"'{cl}': {{n_timesteps: 100000}} .* --conf-file, or .* sb3_adama.train"):
+    advice = f"'{cl}': {{n_timesteps: 100000, policy: MlpPolicy}} for the defaults.* --conf-file, or .* sb3_adama.train"
+    with pytest.raises(ValueError, match=advice):
         plan_runs("maddpg", [cl], {cl: ["adama"]}, [0], tmp_path / "out", conf_file=conf, timesteps=300)
 
 

@@ -318,7 +318,7 @@ def test_an_observation_wrapper_outside_the_joint_wrapper_is_refused_not_half_re
 
 def test_bad_arguments_raise_clear_errors():
     env = make_toy_env()
-    with pytest.raises(ValueError, match="learning_rate"):
+    with pytest.raises(ValueError, match="not from a schedule: give a number"):
         MADDPG("MlpPolicy", env, learning_rate=lambda progress: 1e-3)
     with pytest.raises(ValueError, match="learning_rate"):
         MADDPG("MlpPolicy", env, learning_rate=-1.0)

@@ -202,16 +202,21 @@ def test_train_defaults_to_the_packages_config_and_checks_it_before_rl_zoo_runs(
     assert "not found" in capsys.readouterr().err
     assert os.listdir(tmp_path) == []
     # What rl-zoo itself accepts stays accepted: a "default" entry, a Python config (rl-zoo reads those).
-    (tmp_path / "default.yml").write_text("default:\n  n_timesteps: 100\n")
+    (tmp_path / "default.yml").write_text("default:\n  n_timesteps: 100\n  policy: MlpPolicy\n")
     assert _with_config(["--algo", "maddpg", "--env", "gt", "--conf-file", str(tmp_path / "default.yml")], tmp_path)
     python_config = ["--algo", "maddpg", "--env", "gt", "--conf-file", "mypackage.hyperparams"]
     assert _with_config(python_config, tmp_path) == python_config
     (tmp_path / "empty.yml").write_text("gt:\n")  # an entry with no keys: said here, not by rl-zoo's TypeError
     with pytest.raises(ValueError, match="'gt' of .*empty.yml is None, not a mapping of hyperparameters"):
         _with_config(["--algo", "maddpg", "--env", "gt", "--conf-file", str(tmp_path / "empty.yml")], tmp_path)
-    (tmp_path / "budgetless.yml").write_text("gt: {batch_size: 32}\n")  # rl-zoo deletes n_timesteps, -n or not
-    with pytest.raises(ValueError, match="'gt' of .*budgetless.yml has no n_timesteps: rl-zoo needs one"):
-        _with_config(["--algo", "maddpg", "--env", "gt", "--conf-file", str(tmp_path / "budgetless.yml")], tmp_path)
+    # rl-zoo deletes n_timesteps (-n or not) and passes policy to the constructor: said here, not by its KeyError.
+    for entry, missing in (("{batch_size: 32}", "no n_timesteps and no policy"), ("{n_timesteps: 9}", "no policy")):
+        (tmp_path / "part.yml").write_text(f"gt: {entry}\n")
+        with pytest.raises(ValueError, match=f"'gt' of .*part.yml has {missing}: rl-zoo needs both"):
+            _with_config(["--algo", "maddpg", "--env", "gt", "--conf-file", str(tmp_path / "part.yml")], tmp_path)
+    (tmp_path / "lin.yml").write_text("gt: {n_timesteps: 9, policy: MlpPolicy, learning_rate: lin_1e-3}\n")
+    with pytest.raises(ValueError, match="learning_rate 'lin_1e-3': maddpg's learning_rate is .* a number"):
+        _with_config(["--algo", "maddpg", "--env", "gt", "--conf-file", str(tmp_path / "lin.yml")], tmp_path)
     (tmp_path / "broken.yml").write_text("a: [1\n")
     with pytest.raises(ValueError, match="not valid YAML"):
         _with_config(["--algo", "maddpg", "--env", "gt", "--conf-file", str(tmp_path / "broken.yml")], tmp_path)
@@ -254,7 +259,8 @@ def test_train_finds_an_entry_by_another_name_and_evaluates_on_the_entrys_env_kw
     args = _with_config(["--algo", "maddpg", "--env", GT, "--conf-file", str(tmp_path / "odd.yml")], scratch)
     values = args[args.index("--eval-env-kwargs") + 1 :]
     assert {v.split(":", 1)[0]: eval(v.split(":", 1)[1]) for v in values} == odd["env_kwargs"]  # as rl-zoo reads them
-    (tmp_path / "date.yml").write_text(f"{GT}:\n  n_timesteps: 200\n  env_kwargs: {{start: 2026-01-01}}\n")
+    dated = f"{GT}:\n  n_timesteps: 200\n  policy: MlpPolicy\n  env_kwargs: {{start: 2026-01-01}}\n"
+    (tmp_path / "date.yml").write_text(dated)
     with pytest.raises(ValueError, match="env_kwargs start=datetime.date.*cannot be handed to rl-zoo"):
         _with_config(["--algo", "maddpg", "--env", GT, "--conf-file", str(tmp_path / "date.yml")], scratch)
     (tmp_path / "twice.yml").write_text(yaml.safe_dump({"gt": entry, "going_together": entry}))

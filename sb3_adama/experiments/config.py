@@ -110,8 +110,8 @@ def no_entry_error(conf_file: str | pathlib.Path, env_id: str, entries: dict[Any
     """The error for a config without ``env_id``'s entry, with the entries it has."""
     return ValueError(
         f"{conf_file} has no entry for {env_id!r}; its entries are {sorted(map(str, entries))}. Give the env an "
-        f"entry in a config of your own ({env_id!r}: {{n_timesteps: 100000}} for the defaults) and pass it "
-        "with --conf-file, or train it without a config: python -m sb3_adama.train --env ..."
+        f"entry in a config of your own ({env_id!r}: {{n_timesteps: 100000, policy: MlpPolicy}} for the "
+        "defaults) and pass it with --conf-file, or train it without a config: python -m sb3_adama.train --env ..."
     )
 
 

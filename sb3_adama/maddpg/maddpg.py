@@ -142,9 +142,7 @@ def _check_spaces(observation_space: spaces.Space, action_space: spaces.Space) -
             "continuous values. Declare a float Box, and round in the env."
         )
     if not bounds_are_finite(action_space):
-        raise ValueError(
-            f"The env's action space {action_space} has {UNBOUNDED_ACTIONS}; {BOUNDED_ACTIONS_ADVICE}"
-        )
+        raise ValueError(f"The env's action space {action_space} has {UNBOUNDED_ACTIONS}; {BOUNDED_ACTIONS_ADVICE}")
 
 
 def _group_dots(xs: Sequence[Sequence[th.Tensor]], ys: Sequence[Sequence[th.Tensor]]) -> np.ndarray:
@@ -276,7 +274,8 @@ class MADDPG(OffPolicyAlgorithm):
         ):
             raise ValueError(
                 f"learning_rate must be a positive float (the rate budget l handed to the lr_controller), got "
-                f"{learning_rate!r}. {type(self).__name__}'s rates come from its lr_controller, not from a schedule."
+                f"{learning_rate!r}. {type(self).__name__}'s rates come from its lr_controller, not from a schedule: "
+                "give a number (in an rl-zoo config, `learning_rate: 0.001`, not `lin_0.001`)."
             )
         # Unchecked, batch_size=0 trains on NaN losses and gamma="abc" fails only at the first gradient step.
         batch_size = _count(batch_size, "batch_size", 1, "transitions per gradient step")
