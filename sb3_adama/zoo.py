@@ -229,15 +229,17 @@ def _with_config(args: list[str], scratch: pathlib.Path) -> list[str]:
             f"The entry {key or 'default'!r} of {known.conf_file} is {entry!r}, not a mapping of hyperparameters: "
             "give it what rl-zoo needs (for the defaults: `{n_timesteps: 100000, policy: MlpPolicy}`)."
         )
-    # rl-zoo deletes n_timesteps, -n or not (a KeyError inside its code), and passes policy on (a TypeError without).
-    missing = [name for name in ("n_timesteps", "policy") if name not in entry]
+    # rl-zoo deletes n_timesteps, -n or not (a KeyError inside its code), and passes policy on (a TypeError without);
+    # -params replaces the entry's values before either.
+    params = {value.split(":", 1)[0]: value.split(":", 1)[-1] for value in _option_values(args, _PARAMS)}
+    missing = [name for name in ("n_timesteps", "policy") if name not in entry and name not in params]
     if missing:
         raise ValueError(
             f"The entry {key or 'default'!r} of {known.conf_file} has no {' and no '.join(missing)}: rl-zoo needs "
             "both in the entry (n_timesteps is the training budget in env steps, which -n replaces), e.g. "
             "`n_timesteps: 100000` and `policy: MlpPolicy`."
         )
-    if isinstance(entry.get("learning_rate"), str):  # rl-zoo's lin_ schedules: the constructor refuses them
+    if "learning_rate" not in params and isinstance(entry.get("learning_rate"), str):  # rl-zoo's lin_ schedules
         raise ValueError(
             f"The entry {key or 'default'!r} of {known.conf_file} has learning_rate {entry['learning_rate']!r}: "
             f"{known.algo}'s learning_rate is its controller's rate budget, a number (e.g. `learning_rate: 0.002`), "

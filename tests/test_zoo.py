@@ -214,9 +214,13 @@ def test_train_defaults_to_the_packages_config_and_checks_it_before_rl_zoo_runs(
         (tmp_path / "part.yml").write_text(f"gt: {entry}\n")
         with pytest.raises(ValueError, match=f"'gt' of .*part.yml has {missing}: rl-zoo needs both"):
             _with_config(["--algo", "maddpg", "--env", "gt", "--conf-file", str(tmp_path / "part.yml")], tmp_path)
+    given = ["-params", "policy:'MlpPolicy'", "n_timesteps:9"]  # -params gives rl-zoo what the entry lacks
+    assert _with_config(["--algo", "maddpg", "--env", "gt", "--conf", str(tmp_path / "part.yml"), *given], tmp_path)
     (tmp_path / "lin.yml").write_text("gt: {n_timesteps: 9, policy: MlpPolicy, learning_rate: lin_1e-3}\n")
     with pytest.raises(ValueError, match="learning_rate 'lin_1e-3': maddpg's learning_rate is .* a number"):
         _with_config(["--algo", "maddpg", "--env", "gt", "--conf-file", str(tmp_path / "lin.yml")], tmp_path)
+    lin = ["--algo", "maddpg", "--env", "gt", "--conf", str(tmp_path / "lin.yml"), "-params", "learning_rate:0.002"]
+    assert _with_config(lin, tmp_path)  # replaced on the command line
     (tmp_path / "broken.yml").write_text("a: [1\n")
     with pytest.raises(ValueError, match="not valid YAML"):
         _with_config(["--algo", "maddpg", "--env", "gt", "--conf-file", str(tmp_path / "broken.yml")], tmp_path)
