@@ -15,7 +15,8 @@ How rl-zoo reads a config entry, and what that means for ours: ``policy_kwargs``
 (with ``th`` and ``nn`` in scope); ``lr_controller_kwargs`` is passed as it is, so it is a YAML mapping; every key
 that is not one of rl-zoo's own (``n_timesteps``, ``policy``, ``n_envs``, ``env_kwargs``, ``callback``, ...) goes to
 the algorithm's constructor, so an unknown key fails there with a ``TypeError``; and ``learning_rate`` becomes a
-schedule, which MADDPG refuses: the configs give the budget ``l`` inside ``lr_controller_kwargs``.
+schedule: a number's (``ConstantSchedule``) MADDPG reads as the number, the budget ``l``, and a ``lin_`` one is
+refused here. The package's configs give the budget as ``l`` inside ``lr_controller_kwargs``.
 
 ``-optimize`` tunes the configured controller's own parameters: ``m`` (log-uniform in [1, 1000]) for ``adama``
 and ``adaptive_magnitude``, ``critic_lr`` and ``actor_lr_norm`` (0.001 to 0.01 in steps of 0.001, the paper's
@@ -242,8 +243,8 @@ def _with_config(args: list[str], scratch: pathlib.Path) -> list[str]:
     if "learning_rate" not in params and isinstance(entry.get("learning_rate"), str):  # rl-zoo's lin_ schedules
         raise ValueError(
             f"The entry {key or 'default'!r} of {known.conf_file} has learning_rate {entry['learning_rate']!r}: "
-            f"{known.algo}'s learning_rate is its controller's rate budget, a number (e.g. `learning_rate: 0.002`), "
-            "not a schedule."
+            f"{known.algo}'s learning_rate is its controller's rate budget, a number (e.g. `learning_rate: 0.002`, "
+            "or `l` in lr_controller_kwargs), not a schedule."
         )
     env_kwargs = entry.get("env_kwargs")
     # The command line's env kwargs (--env-kwargs, or env_kwargs in -params) are rl-zoo's to apply to both envs.

@@ -316,6 +316,19 @@ def test_an_observation_wrapper_outside_the_joint_wrapper_is_refused_not_half_re
     MADDPG("MlpPolicy", DummyVecEnv([make_toy_env]))  # the same env without the stacking is fine
 
 
+def test_a_constant_schedule_is_its_number_and_other_schedules_are_refused(tmp_path):
+    # rl-zoo wraps every learning_rate of a config in a schedule, a number in SB3's ConstantSchedule.
+    constant = pytest.importorskip("stable_baselines3.common.utils").ConstantSchedule
+    model = MADDPG("MlpPolicy", make_toy_env(), learning_rate=constant(0.004), lr_controller="adama")
+    assert model.learning_rate == 0.004 and model.lr_controller.l == 0.004
+    fixed = MADDPG("MlpPolicy", make_toy_env(), learning_rate=constant(0.004), lr_controller="fixed")
+    assert fixed.lr_controller.critic_lr == fixed.lr_controller.fixed_actor_lr_norm == 0.002
+    model.save(tmp_path / "model")
+    assert MADDPG.load(tmp_path / "model").lr_controller.l == 0.004
+    with pytest.raises(ValueError, match="not from a schedule: give a number"):
+        MADDPG("MlpPolicy", make_toy_env(), learning_rate=lambda progress: 1e-3 * progress)
+
+
 def test_bad_arguments_raise_clear_errors():
     env = make_toy_env()
     with pytest.raises(ValueError, match="not from a schedule: give a number"):

@@ -10,6 +10,7 @@ from typing import Any, ClassVar, NamedTuple, TypeVar
 import numpy as np
 import torch as th
 from gymnasium import spaces
+from stable_baselines3.common import utils as sb3_utils
 from stable_baselines3.common.base_class import maybe_make_env
 from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.callbacks import BaseCallback
@@ -266,6 +267,9 @@ class MADDPG(OffPolicyAlgorithm):
         device: th.device | str = "auto",
         _init_setup_model: bool = True,
     ) -> None:
+        constant = getattr(sb3_utils, "ConstantSchedule", None)  # SB3 2.6 and newer
+        if constant is not None and isinstance(learning_rate, constant):
+            learning_rate = learning_rate.val  # rl-zoo wraps a config's number in one: it is that number
         if (
             callable(learning_rate)
             or not _is_number(learning_rate)

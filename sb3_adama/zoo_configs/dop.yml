@@ -5,7 +5,7 @@
 #
 # Needs the `mujoco` extra. Every entry trains AdaMa on SGD; lr_controller_kwargs holds every controller's settings
 # keyed by alias (see zoo_configs/maddpg.yml), so `-params lr_controller:"'fixed'"` trains the SGD baseline.
-# The l of eq. (2) is lr_controller_kwargs' `l`, not `learning_rate`, which rl-zoo would turn into a schedule.
+# The l of eq. (2) is lr_controller_kwargs' `l` (a number in `learning_rate` is read as l too; a lin_ schedule is not).
 # Not in the paper, chosen here: n_timesteps (2e6 steps) and learning_starts (one batch before the first update).
 
 # Table 2 (multi-agent MuJoCo), 2-agent HalfCheetah (2x3); horizon T = 1000, MaMuJoCo's own.

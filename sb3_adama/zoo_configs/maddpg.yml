@@ -9,7 +9,7 @@
 #   fixed ("Fixed lr"), adaptive_direction ("Adaptive l_a direction"): l_c and ||l_a||, each actor at ||l_a|| / sqrt(N)
 # e.g. `-params lr_controller:"'fixed'"` trains the Fixed-lr baseline with the rates of the paper's grid search.
 # `python -m sb3_adama.experiments run` reads the same entries for its methods (AdaGrad, RMSprop, 2nd order, ...).
-# The l of eq. (2) is lr_controller_kwargs' `l`, not `learning_rate`, which rl-zoo would turn into a schedule.
+# The l of eq. (2) is lr_controller_kwargs' `l` (a number in `learning_rate` is read as l too; a lin_ schedule is not).
 #
 # Not in the paper, chosen here: n_timesteps (5e4 episodes in MPE, 5x the exploration annealing; 2e6 steps in
 # MuJoCo) and learning_starts (one batch of transitions before the first update).
