@@ -325,6 +325,9 @@ def test_a_constant_schedule_is_its_number_and_other_schedules_are_refused(tmp_p
     assert fixed.lr_controller.critic_lr == fixed.lr_controller.fixed_actor_lr_norm == 0.002
     model.save(tmp_path / "model")
     assert MADDPG.load(tmp_path / "model").lr_controller.l == 0.004
+    # rl-zoo's --trained-agent loads with the config's hyperparameters, learning_rate wrapped as well.
+    assert MADDPG.load(tmp_path / "model", learning_rate=constant(0.006)).lr_controller.l == 0.006
+    assert MADDPG.load(tmp_path / "model", custom_objects={"learning_rate": constant(0.0)}).lr_controller.l == 0.004
     with pytest.raises(ValueError, match="not from a schedule: give a number"):
         MADDPG("MlpPolicy", make_toy_env(), learning_rate=lambda progress: 1e-3 * progress)
 

@@ -146,6 +146,12 @@ def _check_spaces(observation_space: spaces.Space, action_space: spaces.Space) -
         raise ValueError(f"The env's action space {action_space} has {UNBOUNDED_ACTIONS}; {BOUNDED_ACTIONS_ADVICE}")
 
 
+def _unwrapped_constant(learning_rate: Any) -> Any:
+    """The number in SB3's ``ConstantSchedule`` (SB3 2.6 and newer), in which rl-zoo wraps a config's number."""
+    constant = getattr(sb3_utils, "ConstantSchedule", None)
+    return learning_rate.val if constant is not None and isinstance(learning_rate, constant) else learning_rate
+
+
 def _group_dots(xs: Sequence[Sequence[th.Tensor]], ys: Sequence[Sequence[th.Tensor]]) -> np.ndarray:
     """<x_k, y_k> for each pair of parameter lists, with one synchronisation for all of them."""
     dots = [
@@ -267,9 +273,7 @@ class MADDPG(OffPolicyAlgorithm):
         device: th.device | str = "auto",
         _init_setup_model: bool = True,
     ) -> None:
-        constant = getattr(sb3_utils, "ConstantSchedule", None)  # SB3 2.6 and newer
-        if constant is not None and isinstance(learning_rate, constant):
-            learning_rate = learning_rate.val  # rl-zoo wraps a config's number in one: it is that number
+        learning_rate = _unwrapped_constant(learning_rate)
         if (
             callable(learning_rate)
             or not _is_number(learning_rate)
@@ -526,6 +530,11 @@ class MADDPG(OffPolicyAlgorithm):
         place of the saved one (whose running statistics are then not kept); without them the saved one goes on.
         ``learning_rate=0.0``, which rl-zoo's ``enjoy`` gives to load a model only to act, keeps the saved controller.
         """
+        # rl-zoo's --trained-agent passes the config's learning_rate, wrapped in a schedule (the caller's dict kept).
+        if custom_objects and "learning_rate" in custom_objects:
+            custom_objects = {**custom_objects, "learning_rate": _unwrapped_constant(custom_objects["learning_rate"])}
+        if "learning_rate" in kwargs:
+            kwargs["learning_rate"] = _unwrapped_constant(kwargs["learning_rate"])
         given = {**(custom_objects or {}), **kwargs}
         changed = {"learning_rate", "lr_controller", "lr_controller_kwargs"} & set(given)
         rate = given.get("learning_rate")
