@@ -248,9 +248,7 @@ def _with_config(args: list[str], scratch: pathlib.Path) -> list[str]:
         )
     env_kwargs = entry.get("env_kwargs")
     # The command line's env kwargs (--env-kwargs, or env_kwargs in -params) are rl-zoo's to apply to both envs.
-    given = any(_matches(arg, _ENV_KWARGS) or _matches(arg, _EVAL_ENV_KWARGS) for arg in args) or any(
-        value.startswith("env_kwargs:") for value in _option_values(args, _PARAMS)
-    )
+    given = "env_kwargs" in params or any(_matches(arg, _ENV_KWARGS) or _matches(arg, _EVAL_ENV_KWARGS) for arg in args)
     if isinstance(env_kwargs, dict) and env_kwargs and not given:
         args += ["--eval-env-kwargs", *(f"{name}:{_python_literal(name, value)}" for name, value in env_kwargs.items())]
     return args
