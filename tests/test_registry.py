@@ -14,7 +14,14 @@ from toy_envs import ToyTeamEnv, installed_simple_spread
 from sb3_adama.envs import JointActionWrapper
 from sb3_adama.envs.mpe import SCENARIOS
 from sb3_adama.envs.mpe.going_together_v0 import GoingTogetherEnv
-from sb3_adama.envs.registry import UnknownEnvError, env_kind, make_env, make_joint_env, resolve_env_id
+from sb3_adama.envs.registry import (
+    UnknownEnvError,
+    env_kind,
+    make_env,
+    make_joint_env,
+    parallel_env_creator,
+    resolve_env_id,
+)
 from sb3_adama.experiments.__main__ import main as experiments_main
 
 HAS_REGISTRY = hasattr(pettingzoo, "parallel_registry")
@@ -183,10 +190,14 @@ def test_the_algorithms_take_a_parallel_env_and_any_name_as_sb3_takes_a_gymnasiu
         assert named.policy.n_agents == 2 and named.env.envs[0].render_mode == "rgb_array"  # as SB3 makes a name
     # Gymnasium's "module:Env-v0" names still reach gym.make.
     assert cls("MlpPolicy", "gymnasium.envs.classic_control:Pendulum-v1", **small).policy.n_agents == 1
-    # mpe2's envs by name are made with their defaults (discrete actions): refused as such, not as unknown names.
+    # mpe2's envs by name are made with their defaults (discrete actions): refused as such, not as unknown names,
+    # with how to ask for the continuous actions by name.
     for name in (installed_simple_spread(), spread_registry_id()):
-        with pytest.raises(ValueError, match="Discrete action space.*continuous_actions=True"):
+        with pytest.raises(ValueError, match="discrete actions.*--env-kwargs continuous_actions=True"):
             cls("MlpPolicy", name, **small)
+    # A parallel env given as an object is told by the wrapper (which names the agent and its space).
+    with pytest.raises(ValueError, match="'agent_0' has a Discrete action space.*continuous_actions=True"):
+        cls("MlpPolicy", parallel_env_creator(spread_registry_id())(N=2), **small)
     with pytest.raises(UnknownEnvError, match=f"Closest known names: {spread_registry_id()}"):
         cls("MlpPolicy", "mpe/simple_sprad-v4", **small)
     # load(env=...) and set_env take a parallel env too.

@@ -144,6 +144,8 @@ def test_a_second_run_into_the_same_output_keeps_the_first_model_unless_told_to_
     "argv, message",
     [
         (["--env", "CartPole-v1"], "Discrete"),  # SB3's assertion on the action space, as one line
+        # mpe2 by name, with its default discrete actions: how to ask for the continuous ones on this command line
+        (["--env", installed_simple_spread()], "--env-kwargs continuous_actions=True"),
         (["--timesteps", "0"], "--timesteps"),
         (["--hyperparams", "gamma=abc"], "gamma must be"),
         (["--hyperparams", "batch_size=0"], "batch_size"),

@@ -283,7 +283,18 @@ def _wrapped_parallel_env(env_id: str, kwargs: dict[str, Any]) -> gym.Env:
 
     kwargs = dict(kwargs)
     wrapper_kwargs = {key: kwargs.pop(key) for key in WRAPPER_KWARGS if key in kwargs}
-    return JointActionWrapper(parallel_env_creator(env_id)(**kwargs), **wrapper_kwargs)
+    parallel_env = parallel_env_creator(env_id)(**kwargs)
+    if getattr(getattr(parallel_env, "unwrapped", parallel_env), "continuous_actions", None) is False:
+        # Made by name with its default discrete actions (mpe2): say how to ask for the continuous ones by name.
+        raise ValueError(
+            f"{env_id} was made with discrete actions (continuous_actions=False, mpe2's default), and MADDPG and DOP "
+            "act in continuous actions only. Ask for them in the env's arguments: `--env-kwargs "
+            "continuous_actions=True` (python -m sb3_adama.train; `continuous_actions:True` for python -m "
+            "sb3_adama.zoo), `env_kwargs: {continuous_actions: true}` in a config entry, or "
+            f"`make_joint_env({env_id!r}, continuous_actions=True)` (from sb3_adama.envs.registry) as the env of "
+            "MADDPG('MlpPolicy', env)."
+        )
+    return JointActionWrapper(parallel_env, **wrapper_kwargs)
 
 
 def make_env(
