@@ -535,6 +535,12 @@ def test_plain_env_spaces_the_networks_cannot_read_are_refused(observation_space
         MADDPG("MlpPolicy", _PlainEnv(observation_space, action_space))
 
 
+@pytest.mark.parametrize("cls", [MADDPG, DOP])
+def test_a_policy_name_the_algorithm_lacks_is_refused_with_the_ones_it_has(cls):
+    with pytest.raises(ValueError, match=r"'CnnPolicy' unknown: \w+ has \['MlpPolicy'\].*one flat vector"):
+        cls("CnnPolicy", make_toy_env())
+
+
 def test_learn_stops_at_its_budget_inside_an_episode_and_the_next_call_goes_on():
     # SB3 with train_freq in episodes runs on to the episode's end (for ever, where episodes never end).
     env = _PlainEnv(gym.spaces.Box(-1, 1, (3,)), gym.spaces.Box(-1, 1, (2,)), horizon=50)

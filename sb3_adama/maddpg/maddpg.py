@@ -357,6 +357,16 @@ class MADDPG(OffPolicyAlgorithm):
 
     # ------------------------------------------------------------------ set-up and persistence
 
+    def _get_policy_from_name(self, policy_name: str) -> type[BasePolicy]:
+        if policy_name not in self.policy_aliases:  # SB3 says only "Policy CnnPolicy unknown"
+            raise ValueError(
+                f"Policy {policy_name!r} unknown: {type(self).__name__} has {sorted(self.policy_aliases)}. Its "
+                "networks read the joint observation as one flat vector (JointActionWrapper joins the agents' Box "
+                "observations into one, an image as its flat pixels), so it has no CnnPolicy or MultiInputPolicy: "
+                "pass 'MlpPolicy', or a policy class."
+            )
+        return self.policy_aliases[policy_name]
+
     @staticmethod
     def _wrap_env(env: GymEnv, verbose: int = 0, monitor_wrapper: bool = True) -> VecEnv:
         # SB3 wraps every env it is given here (construction, load(env=...), set_env): PettingZoo envs and names first.
