@@ -161,8 +161,9 @@ fig9)
     # every 1e4 steps. The runs mujoco_learn makes at the same configs and seeds (MADDPG with fixed Adam and with the
     # default, DOP with the default) are not trained again: a run's first 1e5 steps are bit for bit a 1e5-step run
     # (the same evaluations: tests/test_experiments.py), and collect reads them at FIG9_STEPS with --until, so the
-    # figure needs mujoco_learn's runs too (their 3 seeds). 28 runs here, about 18 hours of one core
-    # (docs/BENCHMARKS.md).
+    # figure needs mujoco_learn's runs too (their 3 seeds). 28 runs here, about 27 hours of one core at the rates the
+    # finished runs took (wall_time_s in their done.json: 1e5 steps are 0.5 to 1 hour for MADDPG, 0.6 to 0.9 hours
+    # for DOP in HalfCheetah and 1.4 to 1.9 in Ant).
     for algo in maddpg dop; do
         for env in sb3_adama/HalfCheetah-2x3-v0 sb3_adama/Ant-4x2-v0; do
             common=(--algo "$algo" --env "$env" --conf-file "zoo_configs/${algo}_mujoco.yml" --seeds "${SEEDS:-2}"
