@@ -348,6 +348,7 @@ collect)
         $PY -m sb3_adama.plot curves rates "${fig9[@]}" > /dev/null || echo "collect: Figure 9 not drawn (above)" >&2
         $PY -m sb3_adama.experiments table "$OUT/fig9" "$OUT/mujoco_learn" --digits 1 --until "${FIG9_STEPS:-100000}" \
             > "$TAB/fig9.md" || echo "collect: Figure 9's table not written (above)" >&2
+        $PY docs/results/eval_table.py "$OUT/fig9" --every 10000 > "$TAB/fig9_evals.md"
     elif [ -f "$OUT/fig9/summary.csv" ]; then
         echo "collect: Figure 9 waits for mujoco_learn's runs (bash docs/results/run_study.sh mujoco_learn)" >&2
     fi
