@@ -526,9 +526,11 @@ def test_a_plain_env_with_float64_observations_trains_and_predicts_as_sb3_reads_
         (gym.spaces.Box(-1, 1, (3,)), gym.spaces.Box(-1, 1, ()), "one flat Box action"),
         (gym.spaces.Box(-1, 1, (3,)), gym.spaces.Box(-3, 3, (2,), np.int64), "dtype int64.*float Box"),
         (gym.spaces.Box(-1, 1, (3,)), gym.spaces.Box(-3.4e38, 3.4e38, (2,)), "not finite in float32"),
+        # SB3 puts an image channel-first before the check: the refusal names the space as the env declares it.
+        (gym.spaces.Box(0, 255, (8, 8, 3), np.uint8), gym.spaces.Box(-1, 1, (2,)), r"Box\(0, 255, \(8, 8, 3\)"),
     ],
     ids=["2d-observation", "dict-observation", "discrete-action", "2d-action", "scalar-action", "int-action",
-         "huge-bounds"],  # fmt: skip
+         "huge-bounds", "image"],  # fmt: skip
 )
 def test_plain_env_spaces_the_networks_cannot_read_are_refused(observation_space, action_space, message):
     with pytest.raises(ValueError, match=message):

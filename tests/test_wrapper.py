@@ -1,4 +1,5 @@
 import importlib
+import importlib.util
 import warnings
 
 import gymnasium as gym
@@ -215,8 +216,10 @@ class _NonFiniteEnv(ToyTeamEnv):
         (np.nan, "observation", "observation of agent 'agent_1' is not finite"),
         (np.inf, "observation", "observation of agent 'agent_1' is not finite"),
         (1e39, "observation", "observation of agent 'agent_1' is not finite"),  # beyond float32
-        (np.nan, "reward", r"rewards of agents \['agent_1'\] are not finite \(\[nan\]\)"),
+        (np.nan, "reward", r"rewards of agents \['agent_1'\] are not finite \(\[nan\];"),
         (-np.inf, "reward", "rewards of agents"),
+        # Finite in float64, inf in the replay buffer's float32.
+        (1e39, "reward", r"rewards of agents \['agent_1'\] are not finite \(\[1e\+39\]; NaN, inf, or beyond float32"),
         (np.nan, "state", "state\\(\\) is not finite"),
     ],
 )
@@ -232,6 +235,133 @@ def test_non_finite_observations_rewards_and_states_are_refused_at_the_step(valu
     env.step(env.action_space.sample())
     obs, reward, *_ = env.step(np.full(env.action_space.shape, np.nan, np.float32))
     assert not (np.isfinite(obs).all() and np.isfinite(reward))
+
+
+class _RewardEnv(ToyTeamEnv):
+    """The toy team whose agents all earn ``value`` at every step."""
+
+    def __init__(self, value, **kwargs):
+        super().__init__(**kwargs)
+        self.value = value
+
+    def step(self, actions):
+        obs, rewards, terminations, truncations, infos = super().step(actions)
+        return obs, {agent: self.value for agent in rewards}, terminations, truncations, infos
+
+
+def test_a_team_reward_summed_beyond_float32_is_refused_and_one_element_rewards_are_numbers():
+    # Each agent's 3e38 fits float32; their sum does not, and would be inf in the replay buffer.
+    env = JointActionWrapper(_RewardEnv(3e38), reward="sum")
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=r"team reward \(sum of .*beyond float32.*reward='mean'"):
+        env.step(env.action_space.sample())
+    env = JointActionWrapper(_RewardEnv(3e38))  # their mean fits
+    env.reset(seed=0)
+    assert env.step(env.action_space.sample())[1] == pytest.approx(3e38)
+    # Some envs give each reward as an array of one value: read as that number. Anything else is refused.
+    env = JointActionWrapper(_RewardEnv(np.array([0.5])))
+    env.reset(seed=0)
+    assert env.step(env.action_space.sample())[1] == 0.5
+    env = JointActionWrapper(_RewardEnv(np.array([0.5, 1.0])))
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=r"reward of agent 'agent_0' is array\(\[0.5, 1. \]\), not a number"):
+        env.step(env.action_space.sample())
+
+
+class _OlderApiEnv(ToyTeamEnv):
+    """The toy team written for an older PettingZoo API: one way of ``case``."""
+
+    def __init__(self, case, **kwargs):
+        super().__init__(**kwargs)
+        self.case = case
+
+    def reset(self, seed=None, options=None):
+        obs, infos = super().reset(seed=seed)
+        return obs if self.case == "reset_without_infos" else (obs, infos)
+
+    def step(self, actions):
+        obs, rewards, terminations, truncations, infos = super().step(actions)
+        if self.case == "missing_reward":
+            del rewards["agent_1"]
+        if self.case == "four_dicts":
+            return obs, rewards, truncations, infos
+        return obs, rewards, terminations, truncations, infos
+
+
+class _NoOptionsEnv(ToyTeamEnv):
+    def reset(self, seed=None):
+        return super().reset(seed=seed)
+
+
+@pytest.mark.parametrize("n_agents", [2, 3])  # two agents' observation dict would unpack as (observations, infos)
+@pytest.mark.parametrize(
+    "case, message",
+    [
+        ("reset_without_infos", r"reset returned a dict, not \(observations, infos\): PettingZoo's parallel API"),
+        ("four_dicts", r"step returned a tuple of 4, not five dicts: PettingZoo's parallel API"),
+        ("missing_reward", r"Agents \['agent_1'\] observe but have no reward at this step"),
+        ("no_options", r"reset does not take `options`.*reset\(seed=None, options=None\)"),
+    ],
+)
+def test_an_env_written_for_another_api_is_told_what_pettingzoos_parallel_api_is(case, message, n_agents):
+    inner = _NoOptionsEnv(n_agents=n_agents) if case == "no_options" else _OlderApiEnv(case, n_agents=n_agents)
+    env = JointActionWrapper(inner)
+    with pytest.raises((ValueError, TypeError), match=message):
+        env.reset(seed=0)
+        env.step(env.action_space.sample())
+
+
+def test_agents_that_all_observe_nothing_are_refused():
+    empty = spaces.Box(-1, 1, (0,), np.float32)
+    env = ToyTeamEnv(obs_sizes=[0, 0])
+    env.observation_space = lambda agent: empty
+    with pytest.raises(ValueError, match="No agent observes anything.*append_state=True"):
+        JointActionWrapper(env)
+    JointActionWrapper(_SpacesEnv(observation=empty))  # one blind agent beside one that sees: its actor reads nothing
+
+
+class _CheckedActionsEnv(_SpacesEnv):
+    """``_SpacesEnv`` that asserts every action lies in its agent's action space, as some envs do."""
+
+    def step(self, actions):
+        for agent, action in actions.items():
+            assert self.action_space(agent).contains(action), (agent, action)
+        return super().step(actions)
+
+
+def test_actions_of_a_float64_box_stay_in_it_though_float32_rounds_its_bounds(tmp_path):
+    import torch as th
+
+    from sb3_adama import MADDPG
+
+    box = spaces.Box(0.1, 0.3, (2,), np.float64)  # 0.3 is 0.30000001 in float32, the joint action box's dtype
+    assert np.float64(np.float32(0.3)) > 0.3
+    env = JointActionWrapper(_CheckedActionsEnv(action=box))
+    env.reset(seed=0)
+    env.step(env.action_space.high)  # a saturated actor's action, scaled to the joint box
+    env.step(env.action_space.low)
+    # predict of an observation dict, with every actor saturated: the env is stepped with its actions directly.
+    model = MADDPG("MlpPolicy", _CheckedActionsEnv(action=box), learning_starts=8, batch_size=8)
+    model.save(tmp_path / "model")
+    inner = _CheckedActionsEnv(action=box)
+    observations, _ = inner.reset(seed=0)
+    for acting in (model, MADDPG.load(tmp_path / "model")):  # the bounds come with the saved layout
+        saturated = th.ones((1, *acting.action_space.shape))
+        acting.policy._predict = lambda obs, deterministic=False, saturated=saturated: saturated
+        actions, _ = acting.predict(observations, deterministic=True)
+        assert actions["agent_0"].dtype == np.float64 and np.array_equal(actions["agent_0"], box.high)
+        inner.step(actions)
+
+
+def test_mpes_competitive_games_are_warned_about_and_its_cooperative_ones_are_not():
+    versions = ("mpe2.simple_tag_v4", "mpe2.simple_tag_v3")
+    tag = importlib.import_module(next(name for name in versions if importlib.util.find_spec(name)))
+    with pytest.warns(UserWarning, match=r"simple_tag_v\d is a competitive game.*'adversary_0'.*one team, on the mean"):
+        JointActionWrapper(tag.parallel_env(continuous_actions=True))
+    spread = importlib.import_module(installed_simple_spread())
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        JointActionWrapper(spread.parallel_env(continuous_actions=True))
 
 
 class _EarlyFinishEnv(ParallelEnv):

@@ -22,6 +22,7 @@ def make_agent_layout(
     state_dim: int | None = None,
     action_shapes: Sequence[Sequence[int]] | None = None,
     action_dtypes: Sequence[Any] | None = None,
+    action_bounds: Sequence[tuple[Any, Any]] | None = None,
 ) -> AgentLayout:
     """
     Describe a joint observation ``[o_1, ..., o_N, (state)]`` and a joint action ``[a_1, ..., a_N]``.
@@ -34,10 +35,14 @@ def make_agent_layout(
     :param action_shapes: each agent's action shape in its own env, when they are not all flat: an agent of a
         ``Box((2, 2))`` action gets its action back in that shape from ``MADDPG.predict`` of an observation dict
     :param action_dtypes: each agent's action dtype in its own env, for the same purpose (float32 when not given)
+    :param action_bounds: each agent's action box bounds ``(low, high)`` in its own dtype: kept (as flat lists)
+        only when some agent's dtype is not float32, whose bounds the float32 joint action box rounds, so that
+        ``MADDPG.predict`` of an observation dict can clip such an agent's action to its own box
     :return: a plain dict (JSON-stable, as SB3 saves it) with ``agents`` (list of str), ``obs_slices`` and
         ``action_slices`` (lists of ``[start, stop]`` pairs, one per agent) and ``critic_obs_slice`` (one
         ``[start, stop]`` pair), ``action_shapes`` (lists) only when some agent's action is not flat, and
-        ``action_dtypes`` (names, such as ``"float64"``) only when some agent's is not float32
+        ``action_dtypes`` (names, such as ``"float64"``) and ``action_bounds`` (``[low, high]`` flat lists per
+        agent) only when some agent's is not float32
     """
     if not (len(agents) == len(obs_dims) == len(action_dims)) or len(agents) == 0:
         raise ValueError(
@@ -72,6 +77,15 @@ def make_agent_layout(
             raise ValueError(f"Need one action dtype per agent, got {len(names)} for {len(action_slices)} agents.")
         if any(name != "float32" for name in names):
             layout["action_dtypes"] = names
+            if action_bounds is not None:
+                if len(action_bounds) != len(action_slices):
+                    raise ValueError(
+                        f"Need one (low, high) per agent, got {len(action_bounds)} for {len(action_slices)} agents."
+                    )
+                layout["action_bounds"] = [
+                    [np.ravel(low).astype(np.float64).tolist(), np.ravel(high).astype(np.float64).tolist()]
+                    for low, high in action_bounds
+                ]
     return layout
 
 

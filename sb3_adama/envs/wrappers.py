@@ -13,6 +13,30 @@ from sb3_adama.envs.layout import AgentLayout, make_agent_layout
 
 _REWARD_MODES = ("mean", "sum")
 _FINISHED_AGENTS = ("zeros", "end")
+_FLOAT32_MAX = float(np.finfo(np.float32).max)
+# MPE's games of adversaries against good agents (mpe2's, and PettingZoo's older mpe), by their envs' metadata names.
+_COMPETITIVE_MPE = ("simple_adversary", "simple_crypto", "simple_push", "simple_tag", "simple_world_comm")
+# What PettingZoo's parallel API is, for envs written for an older one.
+_PARALLEL_API = (
+    "PettingZoo's parallel API is reset(seed=None, options=None) -> (observations, infos) and step(actions) -> "
+    "(observations, rewards, terminations, truncations, infos), each a dict keyed by agent, a reward a number"
+)
+
+
+def _fits_float32(value: float) -> bool:
+    """Whether a reward is finite once stored in float32 (the replay buffer's precision)."""
+    return math.isfinite(value) and abs(value) <= _FLOAT32_MAX
+
+
+def _reward_number(agent: Any, value: Any) -> float:
+    """An agent's reward as a float: a number, or an array of one (some envs give shape (1,)); else a clear error."""
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        array = np.asarray(value)
+        if array.size == 1 and np.issubdtype(array.dtype, np.number):
+            return float(array.reshape(-1)[0])
+        raise ValueError(f"The reward of agent {agent!r} is {value!r}, not a number: {_PARALLEL_API}.") from None
 
 
 def _flat_box(space: spaces.Space, what: str, agent: str) -> spaces.Box:
@@ -245,6 +269,7 @@ class JointActionWrapper(gym.Env):
             state_dim=state_dim,
             action_shapes=[space.shape for space in self._agent_action_spaces],
             action_dtypes=[space.dtype for space in self._agent_action_spaces],
+            action_bounds=[(space.low, space.high) for space in self._agent_action_spaces],
         )
         # Per step, without recomputing: each agent's action slice, shape and dtype, and each observation's slice.
         self._action_parts = [
@@ -257,10 +282,32 @@ class JointActionWrapper(gym.Env):
             self.agents, self.agent_layout["obs_slices"], strict=True
         )]  # fmt: skip
         self._obs_size = self.observation_space.shape[0]
+        if self._obs_size == 0:
+            raise ValueError(
+                "No agent observes anything (every observation space has 0 entries, and no state is appended): the "
+                "actors and the critic would read nothing. Give the agents observations, or append_state=True."
+            )
+        # An action box wider than float32 (float64) has bounds the float32 joint box rounds (0.3 to 0.30000001):
+        # a saturated actor's action, cast back, would lie just outside its box. Those agents' actions are clipped
+        # to their own bounds, in their dtype.
+        self._action_bounds = {
+            agent: (space.low, space.high)
+            for agent, space in zip(self.agents, self._agent_action_spaces, strict=True)
+            if np.dtype(space.dtype) != np.float32
+        }
         # The agents still in the episode (the others observe zeros), and the agents' latest "is_success".
         self._active: set[Any] = set(self.agents)
         self._success: dict[Any, bool] = {}
         self.metadata = dict(getattr(env, "metadata", {}))
+        name = str(self.metadata.get("name", ""))
+        if any(name == game or name.startswith(f"{game}_v") for game in _COMPETITIVE_MPE):
+            warnings.warn(
+                f"{name} is a competitive game (adversaries against good agents): JointActionWrapper trains all of "
+                f"its agents {self.agents} as one team, on the {reward} of their rewards, which is not that game. "
+                "The package trains cooperating agents only.",
+                UserWarning,
+                stacklevel=2,
+            )
         self.render_mode = getattr(env, "render_mode", None)
 
     def __setstate__(self, state: dict[str, Any]) -> None:
@@ -322,7 +369,21 @@ class JointActionWrapper(gym.Env):
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict]:
         super().reset(seed=seed)
-        observations, infos = self.parallel_env.reset(seed=seed, options=options)
+        try:
+            result = self.parallel_env.reset(seed=seed, options=options)
+        except TypeError as error:
+            if "options" not in str(error):
+                raise
+            raise TypeError(
+                f"{type(self.parallel_env).__name__}.reset does not take `options` ({error}): {_PARALLEL_API}."
+            ) from error
+        if not (isinstance(result, tuple) and len(result) == 2 and isinstance(result[0], dict)):
+            raise ValueError(
+                f"{type(self.parallel_env).__name__}.reset returned a {type(result).__name__}"
+                f"{f' of {len(result)}' if isinstance(result, tuple) else ''}, not (observations, infos): "
+                f"{_PARALLEL_API}."
+            )
+        observations, infos = result
         live = list(getattr(self.parallel_env, "agents", self.agents))
         if len(live) != len(self.agents) or set(live) != set(self.agents):  # names need not be of one sortable type
             raise ValueError(
@@ -353,21 +414,38 @@ class JointActionWrapper(gym.Env):
             for agent, start, stop, shape, dtype in self._action_parts
             if agent in self._active
         }
-        observations, rewards, terminations, truncations, infos = self.parallel_env.step(actions)
+        for agent, (low, high) in self._action_bounds.items():
+            if agent in actions:
+                np.clip(actions[agent], low, high, out=actions[agent])
+        result = self.parallel_env.step(actions)
+        if not (isinstance(result, tuple) and len(result) == 5):
+            raise ValueError(
+                f"{type(self.parallel_env).__name__}.step returned a {type(result).__name__}"
+                f"{f' of {len(result)}' if isinstance(result, tuple) else ''}, not five dicts: {_PARALLEL_API}."
+            )
+        observations, rewards, terminations, truncations, infos = result
         agent_rewards = {
-            agent: float(rewards.get(agent, 0.0)) if agent in self._active else 0.0 for agent in self.agents
+            agent: _reward_number(agent, rewards.get(agent, 0.0)) if agent in self._active else 0.0
+            for agent in self.agents
         }
         # What the env gives back is checked only for finite actions: after NaN actions (a policy that diverged,
         # which MADDPG warns of) a NaN observation is not the env's fault, and training goes on as it did.
         check_finite = bool(np.isfinite(action).all())
-        bad = [agent for agent, value in agent_rewards.items() if not math.isfinite(value)]
+        bad = [agent for agent, value in agent_rewards.items() if not _fits_float32(value)]
         if bad and check_finite:
             raise ValueError(
-                f"The rewards of agents {bad} are not finite ({[agent_rewards[agent] for agent in bad]}): the critic "
-                "would turn NaN at its first update. Fix the env, or clip its rewards in a wrapper of the parallel env."
+                f"The rewards of agents {bad} are not finite ({[agent_rewards[agent] for agent in bad]}; NaN, inf, "
+                "or beyond float32, the replay buffer's precision): the critic would turn NaN at its first update. "
+                "Fix the env, or clip or scale its rewards in a wrapper of the parallel env."
             )
         total = math.fsum(agent_rewards.values())
         team_reward = total if self.reward_mode == "sum" else total / len(self.agents)
+        if check_finite and not _fits_float32(team_reward):
+            raise ValueError(
+                f"The team reward ({self.reward_mode} of the agents' rewards {list(agent_rewards.values())}) is "
+                f"{team_reward}, beyond float32 (the replay buffer's precision): the critic would turn NaN at its "
+                "first update. Scale the rewards in a wrapper of the parallel env, or use reward='mean'."
+            )
         finishing = [
             agent
             for agent in self._active
@@ -378,6 +456,12 @@ class JointActionWrapper(gym.Env):
             for agent in self.agents
             if agent in self._active and agent not in finishing and (agent not in rewards or agent not in observations)
         ]
+        no_reward = [agent for agent in absent if agent in observations]
+        if no_reward and (self.finished_agents == "zeros" or not finishing):
+            raise ValueError(
+                f"Agents {no_reward} observe but have no reward at this step: {_PARALLEL_API}, with a reward for "
+                "every agent that acted."
+            )
         if absent and (self.finished_agents == "zeros" or not finishing):
             raise ValueError(
                 f"Agents {absent} left the episode without terminating or truncating: an agent that leaves must "

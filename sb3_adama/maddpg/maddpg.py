@@ -19,7 +19,7 @@ from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, RolloutReturn, TrainFreq, TrainFrequencyUnit
 from stable_baselines3.common.utils import polyak_update
-from stable_baselines3.common.vec_env import VecEnv
+from stable_baselines3.common.vec_env import VecEnv, VecTransposeImage
 from torch.nn import functional as F
 
 from sb3_adama.common.callbacks import controller_values
@@ -371,7 +371,9 @@ class MADDPG(OffPolicyAlgorithm):
     def _wrap_env(env: GymEnv, verbose: int = 0, monitor_wrapper: bool = True) -> VecEnv:
         # SB3 wraps every env it is given here (construction, load(env=...), set_env): PettingZoo envs and names first.
         vec_env = OffPolicyAlgorithm._wrap_env(maybe_make_env(as_gymnasium_env(env), verbose), verbose, monitor_wrapper)
-        _check_spaces(vec_env.observation_space, vec_env.action_space)
+        # SB3 has put an image channel-first (VecTransposeImage): a refusal names the space as the user's env has it.
+        seen = vec_env.venv if isinstance(vec_env, VecTransposeImage) else vec_env
+        _check_spaces(seen.observation_space, vec_env.action_space)
         return vec_env
 
     def _setup_model(self) -> None:
@@ -668,11 +670,17 @@ class MADDPG(OffPolicyAlgorithm):
         actions, state = super().predict(joint, state, episode_start, deterministic)
         shapes = layout.get("action_shapes") or [[stop - start] for start, stop in layout["action_slices"]]
         dtypes = layout.get("action_dtypes") or ["float32"] * len(agents)
-        return {
-            keys[agent]: actions[start:stop].reshape(shape).astype(dtype, copy=False)
-            for agent, (start, stop), shape, dtype in zip(agents, layout["action_slices"], shapes, dtypes)
-            if agent in keys
-        }, state
+        bounds = layout.get("action_bounds") or [None] * len(agents)
+        own_actions = {}
+        for agent, (start, stop), shape, dtype, bound in zip(agents, layout["action_slices"], shapes, dtypes, bounds):
+            if agent not in keys:
+                continue
+            own = actions[start:stop].reshape(shape).astype(dtype, copy=False)
+            if bound is not None and np.dtype(dtype) != np.float32:
+                # The joint box is float32: a float64 bound such as 0.3 is 0.30000001 there (the layout's docs).
+                own = np.clip(own, np.reshape(bound[0], shape), np.reshape(bound[1], shape)).astype(dtype, copy=False)
+            own_actions[keys[agent]] = own
+        return own_actions, state
 
     # ------------------------------------------------------------------ exploration and collection
 
