@@ -62,7 +62,12 @@ def _labels() -> tuple[Any, Any]:
 def save(figure: Any, output: str | pathlib.Path, name: str, formats: Sequence[str]) -> list[pathlib.Path]:
     """Write ``figure`` as ``output/name.<format>`` for every format; return the paths."""
     output = pathlib.Path(output)
-    output.mkdir(parents=True, exist_ok=True)
+    try:
+        output.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        raise ValueError(
+            f"--output {str(output)!r} cannot be made a folder ({error.strerror or error}): give --output a folder."
+        ) from None
     paths = []
     for fmt in formats:
         path = output / f"{name}.{fmt}"
@@ -107,9 +112,17 @@ def load_results(input_dir: str | pathlib.Path) -> list[dict[str, Any]]:
         collect_results(input_dir)
     rows = []
     with path.open(newline="") as file:
-        for row in csv.DictReader(file):
-            for key in ("seed", "timesteps", "episodes", "mean_return", "std_return"):
-                row[key] = float(row[key])
+        for line, row in enumerate(csv.DictReader(file), start=2):
+            try:
+                if None in row or None in row.values():
+                    raise ValueError("a line of more or fewer fields than the header's")
+                for key in ("seed", "timesteps", "episodes", "mean_return", "std_return"):
+                    row[key] = float(row[key])
+            except (KeyError, TypeError, ValueError):
+                raise ValueError(
+                    f"{path} is damaged (line {line}: {row}): delete it and it is rebuilt from the run folders (a "
+                    "damaged evaluations.csv among them is then named)."
+                ) from None
             rows.append(row)
     if not rows:
         raise ValueError(f"{path} holds no finished run yet: train some with `python -m sb3_adama.experiments run`.")
@@ -427,11 +440,22 @@ def _tensorboard_figures(
         kind, ["adama/critic_contribution", "adama/m"]
     )
     groups = _select(inputs, labels, controllers, algo, envs, methods, seed)
+    read = {run_dir: read_scalars(run_dir, prefixes) for runs in groups.values() for run_dir, _ in runs}
+    empty = [str(run_dir) for run_dir, scalars in read.items() if not scalars]
+    if empty:
+        message = (
+            f"{len(empty)} of {len(read)} run(s) have no {' or '.join(prefixes)} scalars to draw in the {kind} "
+            f"figure, e.g. {', '.join(empty[:3])}: their tb/ folder is gone (or they were trained without "
+            "tensorboard logs, or made no gradient step)."
+        )
+        if len(empty) == len(read):
+            raise ValueError(message + " Nothing to draw.")
+        print(f"warning: {message} Their panels are left empty.", file=sys.stderr)
     paths: list[pathlib.Path] = []
     for (group_algo, env), runs in tqdm(groups.items(), desc=kind, unit="env", file=sys.stderr):
         figure, axes = _grid(len(runs))
         for ax, (run_dir, settings) in zip(axes, runs):
-            scalars = read_scalars(run_dir, prefixes)
+            scalars = read[run_dir]
             if until is not None:
                 scalars = {tag: (s[s <= until], v[s <= until]) for tag, (s, v) in scalars.items()}
             for tag, (steps, values) in scalars.items():

@@ -3,14 +3,19 @@
 import argparse
 import json
 import pathlib
+import shlex
 import shutil
 import sys
+import tempfile
 from typing import Any
 
 import numpy as np
 import torch as th
 
-from sb3_adama.common.utils import parse_key_values  # noqa: F401  (also imported from here)
+from sb3_adama.common.utils import (
+    check_device,
+    parse_key_values,  # noqa: F401  (also imported from here)
+)
 from sb3_adama.envs.registry import make_env
 from sb3_adama.experiments.config import evaluate_kwargs_string
 
@@ -69,7 +74,8 @@ def report_against_random(model: Any, args: argparse.Namespace, env_kwargs: dict
     return (
         f"Mean return over {args.eval_episodes} evaluation episodes (± standard error): trained policy "
         f"{summary(trained)}, random actions {summary(random)} on the same episodes: {verdict(trained, random)}."
-        f"\nLearning curves and learning rates: {_tensorboard()} --logdir {pathlib.Path(args.output) / 'tb'}"
+        f"\nLearning curves and learning rates: {shlex.quote(_tensorboard())} --logdir "
+        f"{shlex.quote(str(pathlib.Path(args.output) / 'tb'))}"
     )
 
 
@@ -158,11 +164,14 @@ def main(argv: list[str] | None = None) -> int:
         if args.timesteps < 1:
             raise ValueError(f"--timesteps must be >= 1, got {args.timesteps}.")
         output = pathlib.Path(args.output)
+        _restore_replaced(output)  # an --overwrite run killed while training left the old run aside
         if (output / "model.zip").exists() and not args.overwrite:
             raise ValueError(
                 f"{output} already holds a trained model ({output / 'model.zip'}): give another --output, or "
                 "--overwrite to replace it."
             )
+        _check_output(output)
+        check_device(args.device)
         env_kwargs = parse_key_values(args.env_kwargs)
         env = make_env(args.env, args.n_envs, args.seed, env_kwargs)
         model = MADDPG(
@@ -179,23 +188,105 @@ def main(argv: list[str] | None = None) -> int:
         )
     except (ValueError, TypeError, AssertionError) as error:  # SB3 asserts the action space's type
         parser.exit(2, f"{parser.prog}: error: {error}\n")
+    if args.timesteps <= model.learning_starts:
+        print(
+            f"warning: --timesteps {args.timesteps:,} ends before learning starts (learning_starts="
+            f"{model.learning_starts:,}): no gradient step will be taken. Give more --timesteps, or --hyperparams "
+            "learning_starts=N with a smaller N.",
+            file=sys.stderr,
+        )
     output.mkdir(parents=True, exist_ok=True)
-    # config.json always describes the run in OUTPUT: an old model replaced (--overwrite) goes before training starts,
-    # and with it its tensorboard logs, which would otherwise show beside the new run's as a second run (MADDPG_2).
+    # config.json always describes the run in OUTPUT. A run replaced (--overwrite) is put aside until the new one
+    # is saved, with its tensorboard logs (which would otherwise show beside the new run's as a second run,
+    # MADDPG_2), and put back if the new one fails or is interrupted.
     if args.overwrite:
-        shutil.rmtree(output / "tb", ignore_errors=True)
-    (output / "model.zip").unlink(missing_ok=True)
+        _put_aside(output)
     optimizer = policy_kwargs["optimizer_class"]
     config = dict(vars(args), device=str(model.device), optimizer=f"{optimizer.__module__}.{optimizer.__qualname__}")
     (output / "config.json").write_text(json.dumps(config, indent=2))
     from sb3_adama.common.callbacks import LearningRateLogger
 
-    model.learn(args.timesteps, callback=LearningRateLogger(), progress_bar=not args.no_progress_bar)
+    try:
+        model.learn(args.timesteps, callback=LearningRateLogger(), progress_bar=not args.no_progress_bar)
+    except KeyboardInterrupt:
+        model.save(output / INTERRUPTED)
+        restored = _restore_replaced(output, force=True)
+        print(
+            f"\nInterrupted at {model.num_timesteps:,} of {args.timesteps:,} env steps: the model trained so far is in "
+            f"{output / INTERRUPTED}" + ("; the run it was replacing is back in place" if restored else "") + ".",
+            file=sys.stderr,
+        )
+        return 130
+    except BaseException:
+        if _restore_replaced(output, force=True):
+            print(f"Training failed: the run it was replacing is back in {output}.", file=sys.stderr)
+        raise
     model.save(output / "model.zip")
+    shutil.rmtree(output / REPLACED, ignore_errors=True)
+    (output / INTERRUPTED).unlink(missing_ok=True)
     print(f"Saved the model to {output / 'model.zip'}; tensorboard logs in {output / 'tb'}", file=sys.stderr)
     if args.eval_episodes > 0:
         print(report_against_random(model, args, env_kwargs))
     return 0
+
+
+# What a run writes in OUTPUT; an --overwrite run puts the old ones in REPLACED until it has saved its model.
+RUN_FILES = ("model.zip", "config.json", "tb")
+REPLACED = ".replaced"
+INTERRUPTED = "interrupted_model.zip"
+
+
+def _check_output(output: pathlib.Path) -> None:
+    """A ``ValueError`` unless ``output`` is a folder one can write to, or can be made one (nothing is made)."""
+    existing = output
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent
+    if not existing.is_dir():
+        raise ValueError(
+            f"--output {str(output)!r}: {str(existing)!r} is a file, not a folder: give --output a folder of your own."
+        )
+    try:
+        with tempfile.NamedTemporaryFile(dir=existing, prefix=".write_check_"):
+            pass
+    except OSError as error:
+        raise ValueError(
+            f"--output {str(output)!r}: cannot write in {str(existing)!r} ({error.strerror or error}): give --output "
+            "a folder of your own."
+        ) from None
+
+
+def _put_aside(output: pathlib.Path) -> None:
+    """Move the run in ``output`` (its model, config and logs) to ``output/.replaced/``."""
+    aside = output / REPLACED
+    shutil.rmtree(aside, ignore_errors=True)
+    aside.mkdir()
+    for name in RUN_FILES:
+        if (output / name).exists():
+            (output / name).rename(aside / name)
+
+
+def _restore_replaced(output: pathlib.Path, force: bool = False) -> bool:
+    """
+    Put back the run that an --overwrite run put aside, in place of whatever that run wrote, if the new run did not
+    save its model (or ``force``: it failed). A put-aside run beside a saved new model is an old one: removed.
+
+    :return: whether a run was put back
+    """
+    aside = output / REPLACED
+    if not aside.is_dir():
+        return False
+    if (output / "model.zip").exists() and not force:
+        shutil.rmtree(aside, ignore_errors=True)
+        return False
+    for name in RUN_FILES:
+        if (aside / name).exists():
+            if (output / name).is_dir():
+                shutil.rmtree(output / name)
+            else:
+                (output / name).unlink(missing_ok=True)
+            (aside / name).rename(output / name)
+    shutil.rmtree(aside, ignore_errors=True)
+    return True
 
 
 if __name__ == "__main__":

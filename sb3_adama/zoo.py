@@ -31,6 +31,7 @@ import ast
 import importlib
 import math
 import pathlib
+import shutil
 import sys
 import tempfile
 from typing import Any
@@ -240,6 +241,7 @@ def _with_config(args: list[str], scratch: pathlib.Path) -> list[str]:
             "both in the entry (n_timesteps is the training budget in env steps, which -n replaces), e.g. "
             "`n_timesteps: 100000` and `policy: MlpPolicy`."
         )
+    _check_entry_keys(known.algo, {**entry, **params}, key or "default", known.conf_file)
     if "learning_rate" not in params and isinstance(entry.get("learning_rate"), str):  # rl-zoo's lin_ schedules
         raise ValueError(
             f"The entry {key or 'default'!r} of {known.conf_file} has learning_rate {entry['learning_rate']!r}: "
@@ -252,6 +254,101 @@ def _with_config(args: list[str], scratch: pathlib.Path) -> list[str]:
     if isinstance(env_kwargs, dict) and env_kwargs and not given:
         args += ["--eval-env-kwargs", *(f"{name}:{_python_literal(name, value)}" for name, value in env_kwargs.items())]
     return args
+
+
+# The keys of a config entry that rl-zoo reads itself (every other key goes to the algorithm's constructor).
+_ZOO_KEYS = (
+    "n_timesteps", "policy", "n_envs", "env_kwargs", "normalize", "normalize_kwargs", "monitor_kwargs", "frame_stack",
+    "env_wrapper", "vec_env_wrapper", "callback", "noise_type", "noise_std",
+)  # fmt: skip
+
+
+def _check_entry_keys(algo: str, entry: dict[str, Any], key: str, conf_file: str) -> None:
+    """
+    A ``ValueError`` for a key of the entry that neither rl-zoo nor the algorithm's constructor takes (a typo):
+    rl-zoo would fail on it with a ``TypeError`` from the constructor, after making the run's folder.
+    """
+    import difflib
+    import inspect
+
+    from sb3_adama.experiments.config import algorithm_class
+
+    cls = algorithm_class(algo)
+    known = set(_ZOO_KEYS) | set(inspect.signature(cls.__init__).parameters) - {"self", "env"}
+    unknown = sorted(name for name in entry if name not in known)
+    if unknown:
+        hints = [
+            f"{name} (did you mean {close[0]}?)" if (close := difflib.get_close_matches(name, known, 1)) else name
+            for name in unknown
+        ]
+        raise ValueError(
+            f"The entry {key!r} of {conf_file} has {', '.join(hints)}: neither one of rl-zoo's keys nor an argument "
+            f"of {cls.__name__}. Correct or remove it."
+        )
+
+
+def _check_budget(args: list[str]) -> None:
+    """
+    ``train``'s ``-n``, if given, must be a budget of at least one env step: rl-zoo reads ``-n 0`` or ``-n -5`` as
+    "not given" and trains the entry's whole ``n_timesteps``.
+    """
+    import argparse
+
+    parser = argparse.ArgumentParser(add_help=False)
+    parser.add_argument("-n", "--n-timesteps", dest="n")
+    try:
+        known, _ = parser.parse_known_args(args)
+    except SystemExit:  # -n without a value: rl-zoo's parser says so
+        return
+    try:
+        value = int(known.n) if known.n is not None else None
+    except ValueError:
+        return  # not a number: rl-zoo's parser says so
+    if value is not None and value < 1:
+        raise ValueError(
+            f"-n {known.n}: the budget must be at least 1 env step (rl-zoo would read it as not given, and train the "
+            "entry's whole n_timesteps). Leave -n out for that."
+        )
+
+
+def _log_folder(args: list[str]) -> pathlib.Path:
+    """``train``'s ``-f`` / ``--log-folder`` (rl-zoo's default: ``logs``)."""
+    import argparse
+
+    parser = argparse.ArgumentParser(add_help=False)
+    parser.add_argument("-f", "--log-folder", default="logs")
+    try:
+        return pathlib.Path(parser.parse_known_args(args)[0].log_folder)
+    except SystemExit:
+        return pathlib.Path("logs")
+
+
+def _run_folders(log_folder: pathlib.Path) -> set[pathlib.Path]:
+    """rl-zoo's run folders (``<log folder>/<algo>/<env>_<n>``) that exist now."""
+    return {path for path in log_folder.glob("*/*_*") if path.is_dir()}
+
+
+def _remove_unfinished_runs(log_folder: pathlib.Path, before: set[pathlib.Path]) -> None:
+    """
+    After a failed ``train``: remove the run folders it made that hold nothing but rl-zoo's settings files and
+    monitor files without an episode (no model, no checkpoint, no evaluation), which ``enjoy`` would otherwise take
+    for the latest run, passing over a trained one.
+    """
+
+    def empty(file: pathlib.Path) -> bool:
+        if file.suffix in (".yml", ".yaml"):
+            return True
+        # A Monitor's file: a JSON line and the column names, then a line per episode.
+        return file.name.endswith("monitor.csv") and len(file.read_text().splitlines()) <= 2
+
+    for path in sorted(_run_folders(log_folder) - before):
+        if all(empty(file) for file in path.rglob("*") if file.is_file()):
+            shutil.rmtree(path, ignore_errors=True)
+            print(
+                f"python -m sb3_adama.zoo train: removed {path}, which the failed run left without a model (enjoy "
+                "would have looked there first)",
+                file=sys.stderr,
+            )
 
 
 # rl-zoo's options that the launcher reads: the short form, the long form, and the shortest abbreviation of the
@@ -337,6 +434,7 @@ def main(argv: list[str] | None = None) -> int:
             try:
                 rest = _resolve_env_argument(rest)
                 if script == "train" and not wants_help:
+                    _check_budget(rest)
                     rest = _with_config(rest, pathlib.Path(scratch))
             except ValueError as error:
                 print(f"python -m sb3_adama.zoo {script}: error: {error}", file=sys.stderr)
@@ -344,7 +442,14 @@ def main(argv: list[str] | None = None) -> int:
         module_name, function = SCRIPTS[script]
         run = getattr(importlib.import_module(module_name), function)
         sys.argv = [f"python -m sb3_adama.zoo {script}", *rest]
-        run()
+        log_folder = _log_folder(rest) if script == "train" else None
+        before = _run_folders(log_folder) if log_folder is not None else set()
+        try:
+            run()
+        except BaseException:
+            if log_folder is not None:
+                _remove_unfinished_runs(log_folder, before)
+            raise
     return 0
 
 

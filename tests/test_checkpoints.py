@@ -185,6 +185,14 @@ def test_a_checkpoint_of_other_settings_is_not_used_and_finished_runs_are_untouc
     smaller_batches = {**HYPERPARAMS, "batch_size": 32}
     other = spec_for("gt", tmp_path / "b", checkpoint_freq=CHECKPOINT_FREQ, hyperparams=smaller_batches)
     assert other.path == spec.path
+    # Called with other settings, the run is refused and its checkpoints kept (they were thrown away).
+    with pytest.raises(ValueError, match=r"begun with other settings \(model_kwargs\).*its checkpoints are kept"):
+        run_one(other)
+    assert json.loads((spec.path / "config.json").read_text())["settings"] == spec.settings()
+    assert json.loads((spec.path / "checkpoint" / "state.json").read_text())["settings"] == spec.settings()
+    # A checkpoint of other settings than its run's own config.json says is passed over, never used.
+    config = json.loads((spec.path / "config.json").read_text())
+    (spec.path / "config.json").write_text(json.dumps({**config, "settings": other.settings()}))
     run_one(other)
     err = capsys.readouterr().err
     assert "cannot be used: it was written with other settings (model_kwargs)" in err

@@ -337,6 +337,9 @@ def test_a_setting_the_algorithm_refuses_is_reported_before_any_run_starts(optio
     err = capsys.readouterr().err
     assert "error:" in err and message in err and "Traceback" not in err
     assert not out.exists() or not any(out.rglob("config.json"))
+    with pytest.raises(SystemExit) as refused:  # the dry run says so too (it listed the runs as pending)
+        main([*argv, "--output", str(out), "--dry-run", option, value])
+    assert refused.value.code == 2 and message in capsys.readouterr().err
     # With finished runs in the folder, the typo is still what is reported (not "other settings than these").
     main([*argv, "--output", str(out), "--workers", "1", "--no-progress-bar", "--hyperparams", "batch_size=32"])
     with pytest.raises(SystemExit):
@@ -352,6 +355,8 @@ def test_a_setting_the_algorithm_refuses_is_reported_before_any_run_starts(optio
         ("--log-freq", "0", "--log-freq must be >= 1, got 0"),
         ("--first-seed", "-1", "--first-seed must be >= 0, got -1"),
         ("--methods", "", "--methods is empty"),
+        ("--workers", "0", "--workers must be >= 1, got 0"),
+        ("--device", "cuda9", "--device 'cuda9' is not a torch device"),
     ],
 )
 def test_a_bad_run_option_is_refused_before_any_run_folder_is_made(option, value, message, tmp_path, capsys):
@@ -468,3 +473,74 @@ def test_a_longer_run_begins_as_the_shorter_run_with_the_same_settings(tmp_path,
     (tmp_path / "800" / "results.csv").unlink()
     (cell,) = load_cells([tmp_path / "800"], until=400)
     assert cell.returns == (float(returns[400][400]),) and cell.timesteps == (400,)
+
+
+@pytest.mark.parametrize("config", ["missing", "cut short"])
+def test_a_run_whose_config_is_lost_is_judged_by_its_checkpoints_settings(tmp_path, config):
+    # Without a readable config.json a mistyped budget used to throw both checkpoints away ("starting again").
+    specs = plan(tmp_path, timesteps=300, checkpoint_freq=100)
+    (spec,) = specs
+    for name in ("checkpoint", "checkpoint.prev"):
+        (spec.path / name).mkdir(parents=True)
+        (spec.path / name / "state.json").write_text(json.dumps({"settings": {**spec.settings(), "timesteps": 200}}))
+    if config == "cut short":
+        (spec.path / "config.json").write_text('{"settings": {"al')
+    with pytest.raises(ValueError, match=r"1 unfinished run\(s\) were started with other settings.*\(timesteps\)"):
+        run_experiments(specs, tmp_path, workers=1, progress_bar=False)
+    with pytest.raises(ValueError, match=r"begun with other settings \(timesteps\).*checkpoints are kept"):
+        run_one(spec)  # as a grid's worker calls it, past the command's start-up check
+    for name in ("checkpoint", "checkpoint.prev"):
+        assert json.loads((spec.path / name / "state.json").read_text())["settings"]["timesteps"] == 200
+
+
+@pytest.mark.parametrize("save_model", [True, False])
+def test_a_finished_run_whose_done_json_is_gone_is_not_trained_over(tmp_path, save_model, capsys):
+    (spec,) = specs = plan(tmp_path, save_model=save_model)
+    run_experiments(specs, tmp_path, workers=1, progress_bar=False)
+    (spec.path / "done.json").unlink()
+    kept = {path.name: path.stat().st_mtime_ns for path in spec.path.iterdir() if path.is_file()}
+    why = "its final model.zip" if save_model else "its evaluations.csv up to 400 env steps"
+    with pytest.raises(ValueError, match=rf"done.json is gone, e.g. .*seed_0 \({why}\).*put their done.json back"):
+        run_experiments(specs, tmp_path, workers=1, progress_bar=False)
+    with pytest.raises(ValueError, match="done.json is gone"):
+        run_one(spec)
+    assert {path.name: path.stat().st_mtime_ns for path in spec.path.iterdir() if path.is_file()} == kept
+    argv = ["run", "--env", "gt", "--methods", "adama", "--seeds", "1", "--timesteps", "400", "--eval-freq", "200",
+            "--eval-episodes", "4", "--output", str(tmp_path), "--dry-run", "--hyperparams"]  # fmt: skip
+    assert main([*argv, *(f"{key}={value}" for key, value in FAST.items())]) == 0
+    assert re.search(r"^refused maddpg/\S+ +\(400 steps, finished \(.*done.json is gone", capsys.readouterr().out, re.M)
+
+
+def test_a_run_finished_by_another_command_with_other_settings_is_not_taken_as_this_ones(tmp_path):
+    # A second command on the same output checked the run's settings at its start, before the first finished it.
+    (other,) = plan(tmp_path, timesteps=200)
+    run_one(other)
+    (spec,) = plan(tmp_path, timesteps=400)
+    with pytest.raises(ValueError, match=r"finished with other settings \(timesteps\), by another command"):
+        run_one(spec)
+    assert json.loads((spec.path / "done.json").read_text())["timesteps"] == 200
+
+
+def test_a_damaged_record_of_a_finished_run_is_named_and_the_results_files_kept(tmp_path):
+    specs = plan(tmp_path, seeds=(0, 1))
+    run_experiments(specs, tmp_path, workers=1, progress_bar=False)
+    results = (tmp_path / "results.csv").read_text()
+    evaluations = specs[1].path / "evaluations.csv"
+    evaluations.write_text(evaluations.read_text()[:-30])  # cut short in its last line
+    with pytest.raises(ValueError, match=rf"{re.escape(str(evaluations))} is damaged \(line \d+ .*delete the run's"):
+        run_experiments(specs, tmp_path, workers=1, progress_bar=False)  # trains nothing: only rebuilds the files
+    assert (tmp_path / "results.csv").read_text() == results
+    (specs[0].path / "done.json").write_text('{"algo": "madd')
+    with pytest.raises(ValueError, match=rf"{re.escape(str(specs[0].path / 'done.json'))} is damaged \(not JSON"):
+        run_experiments(specs, tmp_path, workers=1, progress_bar=False)
+    assert (tmp_path / "results.csv").read_text() == results
+
+
+def test_plot_names_a_damaged_results_file(tmp_path):
+    from sb3_adama.plot import load_results
+
+    run_experiments(plan(tmp_path), tmp_path, workers=1, progress_bar=False)
+    path = tmp_path / "results.csv"
+    path.write_text(path.read_text()[:-25])
+    with pytest.raises(ValueError, match=rf"{re.escape(str(path))} is damaged \(line \d+.*delete it and it is rebuilt"):
+        load_results(tmp_path)

@@ -274,6 +274,37 @@ def test_a_config_the_pair_cannot_be_written_into_is_refused_before_any_training
     assert not (tmp_path / "optuna.db").exists() and "started" not in captured.out
 
 
+@pytest.mark.parametrize(
+    "extra, message",
+    [
+        (["--storage", "foo://bar"], "--storage 'foo://bar' is not a storage Optuna can open"),
+        (["--write-config", "missing.yml"], "--write-config 'missing.yml' is not a file: give the rl-zoo config"),
+        (["--device", "cuda9"], "--device 'cuda9' is not a torch device"),
+    ],
+)
+def test_a_bad_grid_option_is_one_line(extra, message, tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(SystemExit) as refused:
+        main([*grid_command(tmp_path, "--timesteps", "300")[3:], *extra])
+    err = capsys.readouterr().err
+    assert refused.value.code == 2 and message in err and "Traceback" not in err
+
+
+def test_ctrl_c_stops_the_grid_in_one_line_without_a_traceback(tmp_path):
+    command = grid_command(tmp_path, "--timesteps", "20000", "--eval-freq", "5000")
+    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    lines = []
+    while not any("started" in line for line in lines):
+        lines.append(process.stdout.readline())
+        assert lines[-1] or process.poll() is None, "".join(lines)
+    time.sleep(2)  # inside the training loop
+    process.send_signal(signal.SIGINT)
+    _, err = process.communicate(timeout=60)
+    assert process.returncode == 130
+    assert "Traceback" not in err and "KeyboardInterrupt" not in err and "failed with value" not in err, err
+    assert "Interrupted. Run the same command again to resume" in err
+
+
 def test_a_worker_of_the_command_killed_mid_trial_is_replaced_and_the_grid_finishes(tmp_path):
     import psutil
 

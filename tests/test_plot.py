@@ -270,3 +270,20 @@ def test_scalars_carried_with_a_portable_checkpoint_are_read_as_the_runs_first_e
     assert critic_steps.tolist() == [*steps[before].tolist(), middle, middle + 10, int(steps[-1]) + 50]
     np.testing.assert_array_equal(critic_values[: before.sum()], logged["lr/critic"][1][before])
     assert critic_values[before.sum() :].tolist() == [0.5, 0.5, 0.5]
+
+
+def test_rates_of_runs_whose_logs_are_gone_are_refused_not_drawn_empty(small_log, tmp_path, capsys):
+    logs = tmp_path / "logs"
+    shutil.copytree(small_log, logs)
+    runs = sorted(logs.glob("maddpg/*/adama/seed_0"))
+    shutil.rmtree(runs[0] / "tb")  # the only adaptive run of seed 0: nothing to draw
+    with pytest.raises(SystemExit) as refused:
+        main(["rates", "--input", str(logs), "--output", str(tmp_path / "figures")])
+    err = capsys.readouterr().err
+    assert refused.value.code == 2 and "1 of 1 run(s) have no lr/critic or lr/actor_norm scalars" in err
+    assert "tb/ folder is gone" in err and not (tmp_path / "figures").exists()
+    (tmp_path / "file").write_text("mine")
+    with pytest.raises(SystemExit) as refused:
+        main(["curves", "--input", str(small_log), "--output", str(tmp_path / "file")])
+    assert refused.value.code == 2 and "--output" in capsys.readouterr().err
+    assert (tmp_path / "file").read_text() == "mine"

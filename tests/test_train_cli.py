@@ -56,6 +56,11 @@ def test_bad_arguments():
     assert parsed == {"adapt_direction": False, "a": True, "b": True, "c": None, "d": None, "e": "falsey"}
     with pytest.raises(ValueError, match="key=value"):
         parse_key_values(["m"])
+    # A misspelt boolean was a truthy string: `continuous_actions=Tru` asked for continuous actions by accident.
+    for word, meant in (("Tru", "True"), ("fals", "False"), ("flase", "False"), ("nul", "None")):
+        with pytest.raises(ValueError, match=rf"did you mean k={meant}\? .*quote it, k='{word}'"):
+            parse_key_values([f"k={word}"])
+    assert parse_key_values(["k='Tru'", "j=one", "i=tree"]) == {"k": "Tru", "j": "one", "i": "tree"}
 
 
 def test_an_unknown_env_is_one_message_with_the_forms_and_the_closest_names(tmp_path):
@@ -130,14 +135,40 @@ def test_a_second_run_into_the_same_output_keeps_the_first_model_unless_told_to_
     assert json.loads((out / "config.json").read_text())["env"] == "Pendulum-v1"
     assert MADDPG.load(out / "model.zip").observation_space.shape == (3,)
 
-    # A replacing run that fails while training leaves no model that its config.json does not describe.
-    def fail(*args, **kwargs):
-        raise RuntimeError("interrupted")
+    # A replacing run that fails or is interrupted while training puts the run it was replacing back in place
+    # (the old code deleted it before training: Ctrl-C left no model at all).
+    saved = {name: (out / name).read_bytes() for name in ("model.zip", "config.json")}
+    (logs,) = (out / "tb").iterdir()
+    events = sorted(path.name for path in logs.iterdir())
+    real_learn = MADDPG.learn
 
-    monkeypatch.setattr(MADDPG, "learn", fail)
-    with pytest.raises(RuntimeError, match="interrupted"):
-        _train(out, "--overwrite")
-    assert not (out / "model.zip").exists() and json.loads((out / "config.json").read_text())["env"] != "Pendulum-v1"
+    def fail(error):
+        def learn(self, *args, **kwargs):
+            real_learn(self, 60, progress_bar=False)  # some training first: its logs and steps must not stay
+            raise error
+
+        return learn
+
+    monkeypatch.setattr(MADDPG, "learn", fail(RuntimeError("broken")))
+    with pytest.raises(RuntimeError, match="broken"):
+        _train(out, "gamma=0.5", "--overwrite")
+    assert "the run it was replacing is back" in capsys.readouterr().err
+    monkeypatch.setattr(MADDPG, "learn", fail(KeyboardInterrupt()))
+    assert _train(out, "gamma=0.5", "--overwrite") == 130
+    assert "Interrupted at 60 of 200 env steps: the model trained so far is in" in capsys.readouterr().err
+    assert MADDPG.load(out / "interrupted_model.zip").gamma == 0.5
+    assert {name: (out / name).read_bytes() for name in ("model.zip", "config.json")} == saved
+    assert [path.name for path in (out / "tb").iterdir()] == [logs.name]
+    assert sorted(path.name for path in logs.iterdir()) == events
+    assert not (out / ".replaced").exists()
+
+    # Killed while training (no handler ran): the next command finds the old run put aside and puts it back.
+    (out / ".replaced").mkdir()
+    for name in ("model.zip", "config.json"):
+        (out / name).rename(out / ".replaced" / name)
+    with pytest.raises(SystemExit):
+        _train(out)  # refused: the model is back in OUTPUT
+    assert {name: (out / name).read_bytes() for name in ("model.zip", "config.json")} == saved
 
 
 @pytest.mark.parametrize(
@@ -149,6 +180,8 @@ def test_a_second_run_into_the_same_output_keeps_the_first_model_unless_told_to_
         (["--timesteps", "0"], "--timesteps"),
         (["--hyperparams", "gamma=abc"], "gamma must be"),
         (["--hyperparams", "batch_size=0"], "batch_size"),
+        (["--device", "cuda9"], "--device 'cuda9' is not a torch device"),
+        (["--env-kwargs", "continuous_actions=Tru"], "did you mean continuous_actions=True?"),
     ],
 )
 def test_bad_input_is_one_line_and_writes_nothing(argv, message, tmp_path):
@@ -170,3 +203,19 @@ def test_policy_kwargs_as_the_experiment_runner_and_rl_zoo_write_them(tmp_path, 
     with pytest.raises(SystemExit):
         _train(tmp_path / "other", kwargs, "--optimizer", "adam")
     assert "disagree" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("where", ["a file", "under a file"])
+def test_an_output_that_is_no_folder_is_one_line(where, tmp_path):
+    (tmp_path / "file").write_text("mine")
+    output = tmp_path / "file" if where == "a file" else tmp_path / "file" / "run"
+    command = [sys.executable, "-m", "sb3_adama.train", "--output", str(output), "--timesteps", "10"]
+    result = subprocess.run(command, capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    assert result.returncode == 2 and "Traceback" not in result.stderr, result.stderr
+    assert f"{str(tmp_path / 'file')!r} is a file, not a folder" in result.stderr
+    assert (tmp_path / "file").read_text() == "mine"
+
+
+def test_a_budget_before_learning_starts_is_warned_about(tmp_path, capsys):
+    assert _train(tmp_path / "run", "learning_starts=500") == 0
+    assert "ends before learning starts (learning_starts=500)" in capsys.readouterr().err

@@ -298,3 +298,31 @@ def test_an_env_named_by_its_module_trains_and_is_replayed_by_enjoy(tmp_path):
         "--env-kwargs", "N:2", "continuous_actions:True", "max_cycles:10", cwd=tmp_path,
     )  # fmt: skip
     assert "Episodes" in out
+
+
+def test_train_refuses_a_budget_below_one_step_and_a_mistyped_key_before_rl_zoo_runs(tmp_path, capsys):
+    for budget in (["-n", "0"], ["-n", "-5"], ["--n-timesteps=0"]):
+        # rl-zoo reads n <= 0 as "not given" and trained the entry's whole budget.
+        assert main(["train", "--algo", "maddpg", "--env", "gt", "-f", str(tmp_path), *budget]) == 2
+        assert "the budget must be at least 1 env step" in capsys.readouterr().err
+    (tmp_path / "typo.yml").write_text("gt: {n_timesteps: 100, policy: MlpPolicy, batch_sise: 16}\n")
+    conf = ["--conf-file", str(tmp_path / "typo.yml")]
+    assert main(["train", "--algo", "maddpg", "--env", "gt", "-f", str(tmp_path / "logs"), *conf]) == 2
+    assert "has batch_sise (did you mean batch_size?): neither one of rl-zoo's keys" in capsys.readouterr().err
+    assert main(["train", "--algo", "maddpg", "--env", "gt", "-f", str(tmp_path), "-params", "gama:0.9"]) == 2
+    assert "has gama (did you mean gamma?)" in capsys.readouterr().err
+    assert os.listdir(tmp_path) == ["typo.yml"]
+
+
+def test_a_failed_train_leaves_no_empty_run_folder_for_enjoy_to_pick(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    short = ["train", "--algo", "maddpg", "--env", "gt", "-f", "logs", "-n", "300", "--no-progress", "-params",
+             "learning_starts:100", "batch_size:16"]  # fmt: skip
+    assert main(short) == 0
+    # A value the constructor refuses: rl-zoo has made the run's folder by then (its _2).
+    with pytest.raises(ValueError, match="Unknown lr_controller 'bogus'"):
+        main([*short, "lr_controller:'bogus'"])
+    runs = tmp_path / "logs" / "maddpg"
+    assert sorted(path.name for path in runs.iterdir()) == ["sb3_adama-GoingTogether-v0_1"]
+    out = run_cli("enjoy", "--algo", "maddpg", "--env", "gt", "-f", "logs", "--no-render", "-n", "20", cwd=tmp_path)
+    assert "sb3_adama-GoingTogether-v0_1" in out

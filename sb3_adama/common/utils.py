@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import ast
+import difflib
 import importlib
 from types import ModuleType
 from typing import Any
@@ -54,7 +55,8 @@ def parse_key_values(pairs: list[str] | None) -> dict[str, Any]:
     """
     ``["m=50", "order='lookahead'", "adapt_direction=false"]`` -> ``{"m": 50, "order": "lookahead",
     "adapt_direction": False}``: values read as Python literals; ``true``/``false``/``none``/``null`` in any case as
-    YAML reads them (True, False, None); any other bare word is a string.
+    YAML reads them (True, False, None); any other bare word is a string, except one that looks like a misspelt
+    true/false/none (``Tru``, ``fals``: a ``ValueError`` saying how to quote it, if a string is meant).
     """
     words = {"true": True, "false": False, "none": None, "null": None}
     out: dict[str, Any] = {}
@@ -68,5 +70,23 @@ def parse_key_values(pairs: list[str] | None) -> dict[str, Any]:
         try:
             out[key] = ast.literal_eval(value)
         except (ValueError, SyntaxError):
-            out[key] = value  # a bare word is a string
+            # A bare word is a string, unless it is a misspelt true/false/none (`Tru` would be a truthy string).
+            close = difflib.get_close_matches(value.strip().lower(), words, n=1, cutoff=0.8)
+            if close and close[0][0] == value.strip().lower()[0] and len(value.strip()) <= len(close[0]):
+                meant = repr(words[close[0]])
+                raise ValueError(
+                    f"{pair}: did you mean {key}={meant}? (A bare word is read as a string: quote it, "
+                    f"{key}='{value}', if a string is meant.)"
+                ) from None
+            out[key] = value
     return out
+
+
+def check_device(device: str) -> None:
+    """A ``ValueError`` saying what to give unless ``device`` is ``"auto"`` or a torch device string."""
+    if device == "auto":
+        return
+    try:
+        th.device(device)
+    except (RuntimeError, TypeError):
+        raise ValueError(f"--device {device!r} is not a torch device: give auto, cpu, cuda or cuda:N.") from None

@@ -7,10 +7,10 @@ import pathlib
 import sys
 from typing import Any
 
-from sb3_adama.common.utils import parse_key_values
+from sb3_adama.common.utils import check_device, parse_key_values
 from sb3_adama.experiments.config import ALGORITHMS, default_config, is_mpe, resolve_env_id
 from sb3_adama.experiments.methods import FIGURE_3, FIGURE_9, METHODS, parse_methods
-from sb3_adama.experiments.spec import DEFAULT_CHECKPOINT_FREQ, settings_differ
+from sb3_adama.experiments.spec import DEFAULT_CHECKPOINT_FREQ, finished_without_summary, settings_differ
 
 DESCRIPTION = """\
 Rerun the comparisons of Jiang & Lu, "Adaptive Learning Rates for Multi-Agent Reinforcement Learning" (AAMAS 2023)
@@ -242,7 +242,7 @@ def _hyperparams(pairs: list[str] | None) -> dict[str, Any]:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from sb3_adama.experiments.runner import plan_runs, run_experiments
+    from sb3_adama.experiments.runner import check_constructible, plan_runs, run_experiments
 
     env_ids = list(dict.fromkeys(_envs(args.env)))
     if args.seeds < 1:
@@ -251,9 +251,10 @@ def _run(args: argparse.Namespace) -> int:
         raise ValueError(f"--checkpoint-freq must be >= 0 (0: no checkpoints), got {args.checkpoint_freq}.")
     # Said here, before a run's folder is made (each run would otherwise fail on its own, after it began).
     for option, value, least in (("--first-seed", args.first_seed, 0), ("--log-freq", args.log_freq, 1),
-                                 ("--n-envs", args.n_envs, 1)):  # fmt: skip
+                                 ("--n-envs", args.n_envs, 1), ("--workers", args.workers, 1)):  # fmt: skip
         if value is not None and value < least:
             raise ValueError(f"{option} must be >= {least}, got {value}.")
+    check_device(args.device)
     if args.methods is not None and not args.methods.strip():
         raise ValueError("--methods is empty: name one or more methods (`python -m sb3_adama.experiments methods`).")
     methods = {}
@@ -279,10 +280,12 @@ def _run(args: argparse.Namespace) -> int:
         device=args.device,
     )
     if args.dry_run:
+        check_constructible(specs)  # a setting the algorithm refuses is said by the dry run too
         for spec in specs:
-            differ = settings_differ(spec)
-            status = "refused" if differ else "done   " if spec.is_done() else "pending"
+            differ, orphan = settings_differ(spec), finished_without_summary(spec)
+            status = "refused" if differ or orphan else "done   " if spec.is_done() else "pending"
             why = f", begun with other {', '.join(differ)}" if differ else ""
+            why = why or (f", finished ({orphan}) but its done.json is gone" if orphan else "")
             print(f"{status} {spec.name}  ({spec.timesteps} steps{why})")
         return 0
     summaries = run_experiments(specs, args.output, workers=args.workers, progress_bar=not args.no_progress_bar)
@@ -323,6 +326,7 @@ def _grid(args: argparse.Namespace) -> int:
         raise ValueError(f"--seeds must be >= 1, got {args.seeds}.")
     if args.checkpoint_freq < 0:
         raise ValueError(f"--checkpoint-freq must be >= 0 (0: no checkpoints), got {args.checkpoint_freq}.")
+    check_device(args.device)
     if args.write_config:
         check_fixed_rates_writable(args.write_config, env_id)  # before any training, not after the last trial
     (template,) = plan_runs(
@@ -357,7 +361,15 @@ def _grid(args: argparse.Namespace) -> int:
     )
     if args.requeue_running:
         print(f"re-queued {requeue_running(search)} running trial(s)", flush=True)
-    status = run_grid(search, workers=args.workers, progress_bar=not args.no_progress_bar)
+    try:
+        status = run_grid(search, workers=args.workers, progress_bar=not args.no_progress_bar)
+    except KeyboardInterrupt:
+        print(
+            "Interrupted. Run the same command again to resume: finished trials are kept, and an interrupted one is "
+            "trained again, its runs continuing from their last checkpoints.",
+            file=sys.stderr,
+        )
+        raise
     study = open_study(search, heartbeat=False)
     trials_csv = pathlib.Path(search.output) / search.study_name / "trials.csv"
     write_trials_csv(study, trials_csv)

@@ -262,6 +262,11 @@ def write_fixed_rates(
 
 def check_fixed_rates_writable(conf_file: str | pathlib.Path, env_id: str) -> None:
     """Raise the ``ValueError`` that :func:`write_fixed_rates` would, without writing: for a check before training."""
+    if not pathlib.Path(conf_file).is_file():
+        raise ValueError(
+            f"--write-config {str(conf_file)!r} is not a file: give the rl-zoo config (with an entry for {env_id}) "
+            "that the best pair is to be written into."
+        )
     _with_fixed_rates(pathlib.Path(conf_file), env_id, 1.0, 1.0, "check")
 
 

@@ -19,6 +19,7 @@ import dataclasses
 import importlib.util
 import itertools
 import json
+import logging
 import math
 import pathlib
 import sys
@@ -171,7 +172,7 @@ def make_storage(
             else "failed_trial_callback"
         )
         kwargs.update({"heartbeat_interval": heartbeat_interval, "grace_period": grace_period, callback_name: callback})
-    from sqlalchemy.exc import SQLAlchemyError
+    from sqlalchemy.exc import ArgumentError, NoSuchModuleError, SQLAlchemyError
 
 
     def connect() -> Any:
@@ -184,9 +185,20 @@ def make_storage(
     for attempt in range(1, 10):
         try:
             return connect()
+        except (ArgumentError, NoSuchModuleError) as error:  # not a URL a database engine takes: no retry helps
+            raise ValueError(
+                f"--storage {url!r} is not a storage Optuna can open ({error}): give sqlite:///grid.db, "
+                "postgresql://user@host/db, mysql://..., or a journal file path ending in .log."
+            ) from None
         except SQLAlchemyError:
             time.sleep(0.2 * attempt)
-    return connect()
+    try:
+        return connect()
+    except SQLAlchemyError as error:
+        raise ValueError(
+            f"--storage {url!r} cannot be opened ({type(error).__name__}: {getattr(error, 'orig', None) or error}): "
+            "check that its database server is running and reachable, or give another --storage."
+        ) from None
 
 
 def _key(critic_lr: float, actor_lr_norm: float) -> tuple[float, float]:
@@ -296,6 +308,27 @@ def _objective(search: GridSearch) -> Any:
     return objective
 
 
+class _QuietInterrupt(logging.Filter):
+    """
+    Drops Optuna's report of a trial stopped by Ctrl-C (or ``kill``): a warning with the training loop's traceback,
+    then "failed with value None". The command says itself that it was interrupted, and how to resume.
+    """
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.trial: str | None = None
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        exc_info = record.exc_info
+        if exc_info and isinstance(exc_info, tuple) and exc_info[0] and issubclass(exc_info[0], KeyboardInterrupt):
+            self.trial = record.getMessage().split(" failed", 1)[0]  # "Trial 3"
+            return False
+        return not (self.trial and record.getMessage() == f"{self.trial} failed with value None.")
+
+
+_QUIET_INTERRUPT = _QuietInterrupt()
+
+
 def work(search: GridSearch, progress_bar: bool = True) -> GridStatus:
     """
     One worker: train trials until every pair of the grid has a finished trial (or ``n_trials`` are done), then
@@ -306,6 +339,9 @@ def work(search: GridSearch, progress_bar: bool = True) -> GridStatus:
 
     optuna = _optuna()
     optuna.logging.set_verbosity(optuna.logging.WARNING)
+    optimize_logger = logging.getLogger("optuna.study._optimize")
+    if _QUIET_INTERRUPT not in optimize_logger.filters:
+        optimize_logger.addFilter(_QUIET_INTERRUPT)
     study = open_study(search)
     points = search.points
     objective = _objective(search)

@@ -194,21 +194,71 @@ def finished_runs(output: str | pathlib.Path) -> list[pathlib.Path]:
     return sorted(path.parent for path in pathlib.Path(output).glob("*/*/*/seed_*/done.json"))
 
 
+def _damaged(path: pathlib.Path, what: str) -> ValueError:
+    return ValueError(
+        f"{path} is damaged ({what}). It is part of the record of a finished run: put it back from a copy, or delete "
+        f"the run's folder ({path.parent}) to train that run again. The results files were left as they were."
+    )
+
+
+def read_summary(run_dir: pathlib.Path) -> dict[str, Any]:
+    """A finished run's ``done.json``; a ``ValueError`` naming the file (and what to do) if it cannot be read."""
+    path = pathlib.Path(run_dir) / "done.json"
+    try:
+        summary = json.loads(path.read_text())
+    except (OSError, ValueError) as error:
+        raise _damaged(path, f"not JSON: {error}") from None
+    if not isinstance(summary, dict) or any(key not in summary for key in SUMMARY_FIELDS):
+        missing = [key for key in SUMMARY_FIELDS if not isinstance(summary, dict) or key not in summary]
+        raise _damaged(path, f"no {', '.join(missing)}")
+    return summary
+
+
+def read_evaluations(run_dir: pathlib.Path) -> list[dict[str, str]]:
+    """
+    A run's ``evaluations.csv`` rows as written; a ``ValueError`` naming the file (and what to do) if a field is
+    missing or a number is not one.
+    """
+    path = pathlib.Path(run_dir) / "evaluations.csv"
+    try:
+        with path.open(newline="") as file:
+            reader = csv.DictReader(file)
+            missing = [key for key in EVALUATION_FIELDS if key not in (reader.fieldnames or [])]
+            if missing:
+                raise _damaged(path, f"no column {', '.join(missing)}")
+            rows = list(reader)
+    except OSError as error:
+        raise _damaged(path, error.strerror or str(error)) from None
+    except csv.Error as error:
+        raise _damaged(path, str(error)) from None
+    if not rows:
+        raise _damaged(path, "no evaluation")
+    for line, row in enumerate(rows, start=2):
+        try:
+            if None in row or None in row.values():
+                raise ValueError("a line of more or fewer fields than the header's")
+            for key in EVALUATION_FIELDS:
+                float(row[key])
+        except (TypeError, ValueError):
+            raise _damaged(path, f"line {line} is not {len(EVALUATION_FIELDS)} numbers: {row}") from None
+    return rows
+
+
 def collect_results(output: str | pathlib.Path) -> tuple[pathlib.Path, pathlib.Path]:
     """
     Rebuild ``output/results.csv`` (every evaluation of every finished run) and ``output/summary.csv`` (one row
-    per finished run) from the run folders.
+    per finished run) from the run folders. A finished run's ``done.json`` or ``evaluations.csv`` that cannot be
+    read raises ``ValueError`` naming it, and both files are left as they were.
 
     :return: the two paths
     """
     output = pathlib.Path(output)
     rows, summaries = [], []
     for run_dir in finished_runs(output):
-        summary = json.loads((run_dir / "done.json").read_text())
+        summary = read_summary(run_dir)
         summaries.append(summary)
-        with (run_dir / "evaluations.csv").open(newline="") as file:
-            for row in csv.DictReader(file):
-                rows.append({**{key: summary[key] for key in ("algo", "env", "method", "seed")}, **row})
+        for row in read_evaluations(run_dir):
+            rows.append({**{key: summary[key] for key in ("algo", "env", "method", "seed")}, **row})
     results, summary_path = output / "results.csv", output / "summary.csv"
     _write_csv(results, RESULT_FIELDS, rows)
     _write_csv(summary_path, SUMMARY_FIELDS, summaries)

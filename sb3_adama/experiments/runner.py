@@ -16,7 +16,8 @@ A run lives in ``OUTPUT/<algo>/<env>/<method>/seed_<k>/``:
 - ``model.zip``: the final model
 - ``done.json``: its summary, written last: a run with it is finished and never trained again; a run folder
   without it is an interrupted run: when the command runs again it continues from its last good checkpoint (and
-  gives the same evaluations and final model as a run straight through), or, without one, starts again.
+  gives the same evaluations and final model as a run straight through), or, without one, starts again (unless the
+  folder holds a finished run's ``model.zip`` or evaluations up to its budget: a lost ``done.json``, refused).
 
 ``OUTPUT/results.csv`` (every evaluation of every finished run) and ``OUTPUT/summary.csv`` (one line per finished
 run) are rebuilt from those files whenever a run finishes.
@@ -69,9 +70,17 @@ from sb3_adama.experiments.recording import (  # noqa: F401  (the results files'
     EvaluationRecorder,
     ProgressReporter,
     collect_results,
+    read_summary,
     write_atomic,
 )
-from sb3_adama.experiments.spec import DEFAULT_CHECKPOINT_FREQ, RunSpec, check_finished, plan_runs  # noqa: F401
+from sb3_adama.experiments.spec import (  # noqa: F401
+    DEFAULT_CHECKPOINT_FREQ,
+    RunSpec,
+    check_finished,
+    finished_without_summary,
+    plan_runs,
+    settings_differ,
+)
 from sb3_adama.version import __version__
 
 # Evaluation episodes start from the same states for every method and seed of a comparison.
@@ -197,13 +206,37 @@ def run_one(
     :return: the run's summary (what ``done.json`` holds)
     """
     if spec.is_done():
-        return json.loads((spec.path / "done.json").read_text())
+        return _finished_summary(spec)
     with _training_lock(spec, wait) as holder:
         if holder is not None:
             raise RunBusyError(f"{spec.name} is being trained by another process (pid {holder}): left to it")
         if spec.is_done():  # finished by another process while this one waited for the lock
-            return json.loads((spec.path / "done.json").read_text())
+            return _finished_summary(spec)
+        # Another command on the same output may have begun the run since this one checked its settings.
+        differ = settings_differ(spec)
+        if differ:
+            raise ValueError(
+                f"{spec.path} was begun with other settings ({', '.join(differ)}), by another command on this output: "
+                "its checkpoints are kept. Rerun with its settings (its config.json), or use another --output."
+            )
+        why = finished_without_summary(spec)
+        if why is not None:
+            raise ValueError(
+                f"{spec.path} holds a finished run ({why}) whose done.json is gone: put done.json back, or delete "
+                "the folder to train the run again."
+            )
         return _train(spec, report)
+
+
+def _finished_summary(spec: RunSpec) -> dict[str, Any]:
+    """A finished run's summary, after checking it was trained with ``spec``'s settings (another command's may not)."""
+    differ = settings_differ(spec)
+    if differ:
+        raise ValueError(
+            f"{spec.path} was finished with other settings ({', '.join(differ)}), by another command on this "
+            "output: it is kept as it is. Use another --output for these settings."
+        )
+    return read_summary(spec.path)
 
 
 def _train(spec: RunSpec, report: Callable[..., None] | None) -> dict[str, Any]:
@@ -365,13 +398,13 @@ def run_experiments(
     """
     from tqdm import tqdm
 
-    check_constructible(specs)
-    check_finished(specs)
-    check_output_folder(output)
     cores = available_cores()
     workers = cores if workers is None else workers
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}.")
+    check_constructible(specs)
+    check_finished(specs)
+    check_output_folder(output)
     threads = max(1, cores // workers)
     pending = [(i, spec) for i, spec in enumerate(specs) if not spec.is_done()]
     summaries: dict[int, dict[str, Any]] = {}
@@ -388,7 +421,10 @@ def run_experiments(
 
     def finished(index: int, summary: dict[str, Any]) -> None:
         summaries[index] = summary
-        collect_results(output)
+        try:
+            collect_results(output)
+        except ValueError:
+            pass  # a damaged record of another run: the files are rebuilt at the end, where it is said which
         bar.set_postfix_str(f"done: {specs[index].name} ({summary['final_mean_return']:.3g})")
 
     try:
@@ -418,15 +454,23 @@ def run_experiments(
         )
         raise
     bar.close()
-    collect_results(output)
-    for index, spec in enumerate(specs):
-        if index not in summaries and spec.is_done():
-            summaries[index] = json.loads((spec.path / "done.json").read_text())
+    damaged = None
+    try:
+        collect_results(output)
+    except ValueError as error:  # a finished run's record is damaged: the results files are left as they were
+        damaged = error
     for message in busy_runs:
         print(message, file=sys.stderr)
     if failures:
         lines = "\n".join(f"  {spec.name}: {type(error).__name__}: {error}" for spec, error in failures)
+        if damaged is not None:
+            lines += f"\n  and the results files were not rebuilt: {damaged}"
         raise RuntimeError(f"{len(failures)} run(s) failed (the others are kept; rerun to retry them):\n{lines}")
+    if damaged is not None:
+        raise damaged
+    for index, spec in enumerate(specs):
+        if index not in summaries and spec.is_done():
+            summaries[index] = read_summary(spec.path)
     return [summaries[i] for i in sorted(summaries)]
 
 

@@ -6,6 +6,7 @@ The runs of a comparison: :class:`RunSpec` (one run: what it trains and where it
 from __future__ import annotations
 
 import copy
+import csv
 import dataclasses
 import json
 import pathlib
@@ -15,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from sb3_adama.envs.registry import env_tag, make_env
+from sb3_adama.experiments.checkpoints import NAMES as CHECKPOINT_NAMES
 from sb3_adama.experiments.checkpoints import differing_keys
 from sb3_adama.experiments.methods import get_method
 
@@ -116,16 +118,52 @@ def jsonable(value: Any) -> Any:
     return repr(value)
 
 
-def settings_differ(spec: RunSpec) -> list[str]:
-    """The settings in which the run already in ``spec``'s folder (its ``config.json``) differs from ``spec``."""
-    config = spec.path / "config.json"
-    if not config.is_file():
-        return []
+def recorded_settings(run_dir: pathlib.Path) -> dict[str, Any] | None:
+    """
+    The settings the run in ``run_dir`` was trained with: its ``config.json``'s or, where that file is missing or
+    unreadable, its checkpoints' own (each ``state.json`` records them); None where nothing in the folder says.
+    """
     try:
-        stored = json.loads(config.read_text())["settings"]
+        stored = json.loads((run_dir / "config.json").read_text())["settings"]
+        if isinstance(stored, dict):
+            return stored
     except (OSError, ValueError, KeyError, TypeError):
-        return []  # a config.json cut short when its run began: nothing of that run to lose
-    return differing_keys(stored, spec.settings())
+        pass
+    for name in CHECKPOINT_NAMES:
+        try:
+            stored = json.loads((run_dir / name / "state.json").read_text())["settings"]
+        except (OSError, ValueError, KeyError, TypeError):
+            continue
+        if isinstance(stored, dict):
+            return stored
+    return None  # a folder cut short when its run began (no checkpoint yet): nothing of that run to lose
+
+
+def settings_differ(spec: RunSpec) -> list[str]:
+    """
+    The settings in which the run already in ``spec``'s folder differs from ``spec`` (what
+    :func:`recorded_settings` finds there; nothing when the folder says nothing).
+    """
+    stored = recorded_settings(spec.path)
+    return [] if stored is None else differing_keys(stored, spec.settings())
+
+
+def finished_without_summary(spec: RunSpec) -> str | None:
+    """
+    Why ``spec``'s folder holds a finished run although its ``done.json`` is gone (its final model, or evaluations
+    up to its budget, with no checkpoint to continue from), or None: such a run must not be trained again over
+    what it saved.
+    """
+    if spec.is_done() or not spec.path.is_dir() or any((spec.path / name).is_dir() for name in CHECKPOINT_NAMES):
+        return None
+    if (spec.path / "model.zip").is_file():
+        return "its final model.zip"
+    try:
+        with (spec.path / "evaluations.csv").open(newline="") as file:
+            last = max((int(float(row["timesteps"])) for row in csv.DictReader(file)), default=0)
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    return f"its evaluations.csv up to {last:,} env steps" if last >= spec.timesteps else None
 
 
 def check_finished(specs: Sequence[RunSpec]) -> None:
@@ -134,10 +172,13 @@ def check_finished(specs: Sequence[RunSpec]) -> None:
     trained with other settings than asked for now: a mistyped budget or hyperparameter must not cost a run.
     """
     conflicts: dict[str, list[str]] = {"finished": [], "started": []}
+    orphans = []
     for spec in specs:
         keys = settings_differ(spec)
         if keys:
             conflicts["finished" if spec.is_done() else "started"].append(f"{spec.path} ({', '.join(keys)})")
+        elif (why := finished_without_summary(spec)) is not None:
+            orphans.append(f"{spec.path} ({why})")
     if conflicts["finished"]:
         found = conflicts["finished"]
         raise ValueError(
@@ -151,6 +192,12 @@ def check_finished(specs: Sequence[RunSpec]) -> None:
             f"{'; '.join(found[:3])}. Their checkpoints would be thrown away: rerun with the settings they were "
             "started with (their config.json) to continue them, use another --output, or delete their folders to "
             "start them again with these settings."
+        )
+    if orphans:
+        raise ValueError(
+            f"{len(orphans)} run folder(s) hold a finished run whose done.json is gone, e.g. {'; '.join(orphans[:3])}"
+            ". Training them again would write over what they saved: put their done.json back (from a copy), or "
+            "delete their folders to train them again."
         )
 
 

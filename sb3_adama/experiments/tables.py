@@ -111,9 +111,16 @@ def _rows_at(summary: pathlib.Path, rows: list[dict[str, str]], until: int) -> l
         collect_results(summary.parent)
     evaluations: dict[tuple[str, ...], dict[int, dict[str, str]]] = {}
     with results.open(newline="") as file:
-        for row in csv.DictReader(file):
-            key = (row["algo"], row["env"], row["method"], row["seed"])
-            evaluations.setdefault(key, {})[int(row["timesteps"])] = row
+        for line, row in enumerate(csv.DictReader(file), start=2):
+            try:
+                if None in row or None in row.values():
+                    raise ValueError("a line of more or fewer fields than the header's")
+                key = (row["algo"], row["env"], row["method"], row["seed"])
+                evaluations.setdefault(key, {})[int(float(row["timesteps"]))] = row
+            except (KeyError, TypeError, ValueError):
+                raise ValueError(
+                    f"{results} is damaged (line {line}: {row}): delete it and it is rebuilt from the run folders."
+                ) from None
     out = []
     for row in rows:
         name = f"{row['algo']} {row['env']} {row['method']} seed {row['seed']}"
