@@ -84,8 +84,9 @@ def test_an_unknown_env_is_one_message_with_the_forms_and_the_closest_names(tmp_
 
 
 def test_train_prints_the_policys_return_next_to_random_actions(tmp_path, capsys):
+    output = tmp_path / "my run"  # the tensorboard command it prints is one a shell takes as it is
     code = main([
-        "--env", "gt", "--timesteps", "3000", "--output", str(tmp_path), "--hyperparams", "learning_starts=500",
+        "--env", "gt", "--timesteps", "3000", "--output", str(output), "--hyperparams", "learning_starts=500",
         "--lr-controller", "fixed", "--no-progress-bar", "--eval-episodes", "20",
     ])  # fmt: skip
     assert code == 0
@@ -93,7 +94,7 @@ def test_train_prints_the_policys_return_next_to_random_actions(tmp_path, capsys
     found = re.findall(r"(?:trained policy|random actions) (\S+) ± \S+", out)
     trained, random = (float(value) for value in found)
     assert trained > random  # going together is learnt in a few thousand steps (test_learning.py)
-    assert "policy is above random" in out and f"tensorboard --logdir {tmp_path / 'tb'}" in out
+    assert "policy is above random" in out and f"tensorboard --logdir '{output / 'tb'}'" in out
 
 
 def test_the_verdict_needs_the_difference_to_stand_out_from_its_noise():
