@@ -417,6 +417,10 @@ def _select(
     return groups
 
 
+class NothingToDraw(ValueError):
+    """No run of a tensorboard figure has the scalars it draws."""
+
+
 def _tensorboard_figures(
     kind: str,
     inputs: Sequence[str | pathlib.Path],
@@ -440,24 +444,28 @@ def _tensorboard_figures(
         kind, ["adama/critic_contribution", "adama/m"]
     )
     groups = _select(inputs, labels, controllers, algo, envs, methods, seed)
-    read = {run_dir: read_scalars(run_dir, prefixes) for runs in groups.values() for run_dir, _ in runs}
+    read = {}
+    for runs in groups.values():
+        for run_dir, _ in runs:
+            scalars = read_scalars(run_dir, prefixes)
+            if until is not None:
+                scalars = {tag: (s[s <= until], v[s <= until]) for tag, (s, v) in scalars.items()}
+            read[run_dir] = {tag: values for tag, values in scalars.items() if len(values[0])}
     empty = [str(run_dir) for run_dir, scalars in read.items() if not scalars]
     if empty:
         message = (
             f"{len(empty)} of {len(read)} run(s) have no {' or '.join(prefixes)} scalars to draw in the {kind} "
-            f"figure, e.g. {', '.join(empty[:3])}: their tb/ folder is gone (or they were trained without "
-            "tensorboard logs, or made no gradient step)."
+            f"figure{'' if until is None else f' up to --until {until:,}'}, e.g. {', '.join(empty[:3])}: their tb/ "
+            "folder is gone (or they were trained without tensorboard logs, or made no gradient step)."
         )
         if len(empty) == len(read):
-            raise ValueError(message + " Nothing to draw.")
+            raise NothingToDraw(message)
         print(f"warning: {message} Their panels are left empty.", file=sys.stderr)
     paths: list[pathlib.Path] = []
     for (group_algo, env), runs in tqdm(groups.items(), desc=kind, unit="env", file=sys.stderr):
         figure, axes = _grid(len(runs))
         for ax, (run_dir, settings) in zip(axes, runs):
             scalars = read[run_dir]
-            if until is not None:
-                scalars = {tag: (s[s <= until], v[s <= until]) for tag, (s, v) in scalars.items()}
             for tag, (steps, values) in scalars.items():
                 if tag == "adama/m":
                     continue
@@ -558,11 +566,19 @@ def make_figures(
                 [row for row in rows if row["algo"] == group_algo], x, envs, labels or methods
             )
             paths += save(figure, output, f"curves_{group_algo}", formats)
+    skipped = []
     for kind in kinds:
         if kind != "curves":
-            paths += _tensorboard_figures(
-                kind, inputs, labels, output, formats, x, algo, envs, methods, seed, points, m_values, until
-            )
+            try:
+                paths += _tensorboard_figures(
+                    kind, inputs, labels, output, formats, x, algo, envs, methods, seed, points, m_values, until
+                )
+            except NothingToDraw as nothing:
+                skipped.append(str(nothing))
+    if skipped and not paths:
+        raise ValueError(" ".join(skipped) + " Nothing to draw.")
+    for message in skipped:
+        print(f"warning: {message} That figure is left out.", file=sys.stderr)
     return paths
 
 

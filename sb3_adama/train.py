@@ -209,11 +209,23 @@ def main(argv: list[str] | None = None) -> int:
     try:
         model.learn(args.timesteps, callback=LearningRateLogger(), progress_bar=not args.no_progress_bar)
     except KeyboardInterrupt:
-        model.save(output / INTERRUPTED)
+        # The run so far becomes a run folder of its own (its model, config and logs), and OUTPUT holds again what
+        # it held before: nothing saved is lost, the old run's or this one's.
+        model.logger.close()  # its tensorboard file flushed before the logs move
+        aside = _free_folder(output / INTERRUPTED)
+        aside.mkdir()
+        model.save(aside / "model.zip")
+        with_steps = dict(config, interrupted_at=int(model.num_timesteps))
+        (aside / "config.json").write_text(json.dumps(with_steps, indent=2))
+        (output / "config.json").unlink(missing_ok=True)
+        if (output / "tb").exists():
+            (output / "tb").rename(aside / "tb")
         restored = _restore_replaced(output, force=True)
         print(
-            f"\nInterrupted at {model.num_timesteps:,} of {args.timesteps:,} env steps: the model trained so far is in "
-            f"{output / INTERRUPTED}" + ("; the run it was replacing is back in place" if restored else "") + ".",
+            f"\nInterrupted at {model.num_timesteps:,} of {args.timesteps:,} env steps: the run so far (its model, "
+            f"config.json and tensorboard logs) is in {aside}"
+            + (f"; the run it was replacing is back in {output}" if restored else "")
+            + ".",
             file=sys.stderr,
         )
         return 130
@@ -223,17 +235,26 @@ def main(argv: list[str] | None = None) -> int:
         raise
     model.save(output / "model.zip")
     shutil.rmtree(output / REPLACED, ignore_errors=True)
-    (output / INTERRUPTED).unlink(missing_ok=True)
     print(f"Saved the model to {output / 'model.zip'}; tensorboard logs in {output / 'tb'}", file=sys.stderr)
     if args.eval_episodes > 0:
         print(report_against_random(model, args, env_kwargs))
     return 0
 
 
-# What a run writes in OUTPUT; an --overwrite run puts the old ones in REPLACED until it has saved its model.
+# What a run writes in OUTPUT; an --overwrite run puts the old ones in REPLACED until it has saved its model. A run
+# stopped by Ctrl-C goes to OUTPUT/interrupted/ (interrupted_2/, ... if taken).
 RUN_FILES = ("model.zip", "config.json", "tb")
 REPLACED = ".replaced"
-INTERRUPTED = "interrupted_model.zip"
+INTERRUPTED = "interrupted"
+
+
+def _free_folder(path: pathlib.Path) -> pathlib.Path:
+    """``path``, or ``path_2``, ``path_3``, ... : the first that does not exist."""
+    candidate, number = path, 1
+    while candidate.exists():
+        number += 1
+        candidate = path.with_name(f"{path.name}_{number}")
+    return candidate
 
 
 def _check_output(output: pathlib.Path) -> None:
@@ -278,6 +299,7 @@ def _restore_replaced(output: pathlib.Path, force: bool = False) -> bool:
     if (output / "model.zip").exists() and not force:
         shutil.rmtree(aside, ignore_errors=True)
         return False
+    moved = False
     for name in RUN_FILES:
         if (aside / name).exists():
             if (output / name).is_dir():
@@ -285,8 +307,9 @@ def _restore_replaced(output: pathlib.Path, force: bool = False) -> bool:
             else:
                 (output / name).unlink(missing_ok=True)
             (aside / name).rename(output / name)
+            moved = True
     shutil.rmtree(aside, ignore_errors=True)
-    return True
+    return moved
 
 
 if __name__ == "__main__":

@@ -30,6 +30,7 @@ from __future__ import annotations
 import ast
 import importlib
 import math
+import os
 import pathlib
 import shutil
 import sys
@@ -88,6 +89,29 @@ def register() -> None:
         hyperparams_opt.HYPERPARAMS_SAMPLER[name] = sample_lr_controller_params
         hyperparams_opt.HYPERPARAMS_CONVERTER[name] = convert_lr_controller_params
     _save_final_models_as_zip()
+    _record_run_folders()
+
+
+# The run folders rl-zoo's ExperimentManager made in this process (``<log folder>/<algo>/<env>_<n>``): a failed
+# ``train`` removes those it left without a model, and only those (other commands may share the log folder).
+MADE_RUN_FOLDERS: list[pathlib.Path] = []
+
+
+def _record_run_folders() -> None:
+    from rl_zoo3.exp_manager import ExperimentManager
+
+    original = ExperimentManager.create_log_folder
+    if getattr(original, "_sb3_adama", False):
+        return
+
+    def create_log_folder(self: Any) -> None:
+        new = not os.path.exists(self.save_path)
+        original(self)
+        if new:
+            MADE_RUN_FOLDERS.append(pathlib.Path(self.save_path))
+
+    create_log_folder._sb3_adama = True  # type: ignore[attr-defined]
+    ExperimentManager.create_log_folder = create_log_folder
 
 
 def _save_final_models_as_zip() -> None:
@@ -311,24 +335,7 @@ def _check_budget(args: list[str]) -> None:
         )
 
 
-def _log_folder(args: list[str]) -> pathlib.Path:
-    """``train``'s ``-f`` / ``--log-folder`` (rl-zoo's default: ``logs``)."""
-    import argparse
-
-    parser = argparse.ArgumentParser(add_help=False)
-    parser.add_argument("-f", "--log-folder", default="logs")
-    try:
-        return pathlib.Path(parser.parse_known_args(args)[0].log_folder)
-    except SystemExit:
-        return pathlib.Path("logs")
-
-
-def _run_folders(log_folder: pathlib.Path) -> set[pathlib.Path]:
-    """rl-zoo's run folders (``<log folder>/<algo>/<env>_<n>``) that exist now."""
-    return {path for path in log_folder.glob("*/*_*") if path.is_dir()}
-
-
-def _remove_unfinished_runs(log_folder: pathlib.Path, before: set[pathlib.Path]) -> None:
+def _remove_unfinished_runs(folders: list[pathlib.Path]) -> None:
     """
     After a failed ``train``: remove the run folders it made that hold nothing but rl-zoo's settings files and
     monitor files without an episode (no model, no checkpoint, no evaluation), which ``enjoy`` would otherwise take
@@ -341,8 +348,8 @@ def _remove_unfinished_runs(log_folder: pathlib.Path, before: set[pathlib.Path])
         # A Monitor's file: a JSON line and the column names, then a line per episode.
         return file.name.endswith("monitor.csv") and len(file.read_text().splitlines()) <= 2
 
-    for path in sorted(_run_folders(log_folder) - before):
-        if all(empty(file) for file in path.rglob("*") if file.is_file()):
+    for path in folders:
+        if path.is_dir() and all(empty(file) for file in path.rglob("*") if file.is_file()):
             shutil.rmtree(path, ignore_errors=True)
             print(
                 f"python -m sb3_adama.zoo train: removed {path}, which the failed run left without a model (enjoy "
@@ -442,13 +449,12 @@ def main(argv: list[str] | None = None) -> int:
         module_name, function = SCRIPTS[script]
         run = getattr(importlib.import_module(module_name), function)
         sys.argv = [f"python -m sb3_adama.zoo {script}", *rest]
-        log_folder = _log_folder(rest) if script == "train" else None
-        before = _run_folders(log_folder) if log_folder is not None else set()
+        made = len(MADE_RUN_FOLDERS)
         try:
             run()
         except BaseException:
-            if log_folder is not None:
-                _remove_unfinished_runs(log_folder, before)
+            if script == "train":
+                _remove_unfinished_runs(MADE_RUN_FOLDERS[made:])
             raise
     return 0
 

@@ -204,6 +204,17 @@ def test_a_checkpoint_of_other_settings_is_not_used_and_finished_runs_are_untouc
     ]
 
 
+def test_a_run_continued_after_its_config_was_cut_short_gets_it_back(straight, tmp_path, capsys):
+    # Without it, the finished run could no longer be told from one of other settings (nor drawn by plot).
+    env, reference = straight
+    spec = interrupted(env, tmp_path, steps=budget(env)["timesteps"] * 3 // 4)
+    (spec.path / "config.json").write_text('{"settings": {"al')
+    run_one(spec)
+    assert "continuing from" in capsys.readouterr().err
+    assert_same(spec, reference)
+    assert json.loads((spec.path / "config.json").read_text())["settings"] == spec.settings()
+
+
 def test_checkpoints_keep_at_most_two_and_only_the_filled_buffer(tmp_path):
     spec = interrupted("gt", tmp_path, steps=2000)
     names = sorted(path.name for path in spec.path.iterdir() if path.name.startswith("checkpoint"))

@@ -179,3 +179,18 @@ def test_bad_inputs():
         DOP("MlpPolicy", env, policy_kwargs=dict(mixer_net_arch=64), **FAST)
     # MADDPG with DOP's policy is DOP's critic in MADDPG's loop: allowed, it is the same update.
     assert isinstance(MADDPG(DOPPolicy, env, **FAST).critic, DecomposedCritic)
+
+
+def test_a_model_of_the_other_algorithm_is_named_at_load_and_dops_policy_arguments_in_maddpg(tmp_path):
+    env = make_toy_env(append_state=True)
+    MADDPG("MlpPolicy", env, **FAST).save(tmp_path / "maddpg")
+    DOP("MlpPolicy", env, **FAST).save(tmp_path / "dop.zip")
+    with pytest.raises(ValueError, match=r"maddpg holds a MADDPG model .*load it with MADDPG.load, not DOP.load"):
+        DOP.load(tmp_path / "maddpg")  # SB3's name without .zip, as SB3 takes it
+    with pytest.warns(UserWarning, match="holds DOP's policy .*DOP.load gives the DOP model"):
+        loaded = MADDPG.load(tmp_path / "dop.zip")
+    assert isinstance(loaded.critic, DecomposedCritic)  # MADDPG(DOPPolicy) is allowed: loaded, and said
+    with pytest.raises(ValueError, match=r"mixer_net_arch \(DOP's mixing networks: use DOP\)"):
+        MADDPG("MlpPolicy", env, policy_kwargs=dict(mixer_net_arch=[8]), **FAST)
+    with pytest.raises(ValueError, match=r"net_arc \(did you mean net_arch\?\): not an argument of DOP's policy"):
+        DOP("MlpPolicy", env, policy_kwargs=dict(net_arc=[8]), **FAST)

@@ -493,13 +493,12 @@ def test_a_run_whose_config_is_lost_is_judged_by_its_checkpoints_settings(tmp_pa
         assert json.loads((spec.path / name / "state.json").read_text())["settings"]["timesteps"] == 200
 
 
-@pytest.mark.parametrize("save_model", [True, False])
-def test_a_finished_run_whose_done_json_is_gone_is_not_trained_over(tmp_path, save_model, capsys):
-    (spec,) = specs = plan(tmp_path, save_model=save_model)
+def test_a_finished_run_whose_done_json_is_gone_is_not_trained_over(tmp_path, capsys):
+    (spec,) = specs = plan(tmp_path)
     run_experiments(specs, tmp_path, workers=1, progress_bar=False)
     (spec.path / "done.json").unlink()
     kept = {path.name: path.stat().st_mtime_ns for path in spec.path.iterdir() if path.is_file()}
-    why = "its final model.zip" if save_model else "its evaluations.csv up to 400 env steps"
+    why = "its final model.zip"
     with pytest.raises(ValueError, match=rf"done.json is gone, e.g. .*seed_0 \({why}\).*put their done.json back"):
         run_experiments(specs, tmp_path, workers=1, progress_bar=False)
     with pytest.raises(ValueError, match="done.json is gone"):
@@ -509,6 +508,17 @@ def test_a_finished_run_whose_done_json_is_gone_is_not_trained_over(tmp_path, sa
             "--eval-episodes", "4", "--output", str(tmp_path), "--dry-run", "--hyperparams"]  # fmt: skip
     assert main([*argv, *(f"{key}={value}" for key, value in FAST.items())]) == 0
     assert re.search(r"^refused maddpg/\S+ +\(400 steps, finished \(.*done.json is gone", capsys.readouterr().out, re.M)
+    # Saved without its model, the run is trained again, and says so: the same seed gives the same evaluations.
+    (other,) = plan(tmp_path / "no_model", save_model=False)
+    run_one(other)
+    evaluations = (other.path / "evaluations.csv").read_text()
+    (other.path / "done.json").unlink()
+    run_one(other)
+    assert "no checkpoint to continue from: starting again from scratch" in capsys.readouterr().err
+    assert (other.path / "done.json").is_file()
+    assert [row.split(",")[:4] for row in (other.path / "evaluations.csv").read_text().split()] == [
+        row.split(",")[:4] for row in evaluations.split()
+    ]
 
 
 def test_a_run_finished_by_another_command_with_other_settings_is_not_taken_as_this_ones(tmp_path):

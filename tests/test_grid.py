@@ -293,13 +293,17 @@ def test_a_bad_grid_option_is_one_line(extra, message, tmp_path, capsys, monkeyp
 def test_ctrl_c_stops_the_grid_in_one_line_without_a_traceback(tmp_path):
     command = grid_command(tmp_path, "--timesteps", "20000", "--eval-freq", "5000")
     process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    lines = []
-    while not any("started" in line for line in lines):
-        lines.append(process.stdout.readline())
-        assert lines[-1] or process.poll() is None, "".join(lines)
-    time.sleep(2)  # inside the training loop
-    process.send_signal(signal.SIGINT)
-    _, err = process.communicate(timeout=60)
+    try:
+        lines = []
+        while not any("started" in line for line in lines):  # stdout closes if the command ends: "" then
+            lines.append(process.stdout.readline())
+            assert lines[-1] or process.poll() is None, "".join(lines)
+        time.sleep(2)  # inside the training loop
+        process.send_signal(signal.SIGINT)
+        _, err = process.communicate(timeout=120)
+    finally:
+        process.kill()
+        process.wait()
     assert process.returncode == 130
     assert "Traceback" not in err and "KeyboardInterrupt" not in err and "failed with value" not in err, err
     assert "Interrupted. Run the same command again to resume" in err

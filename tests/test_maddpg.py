@@ -595,3 +595,29 @@ def test_a_learn_cut_short_leaves_no_learning_rate_trace_growing():
     assert model.controller_trace is None
     model.learn(100)
     assert model.controller_trace is None
+
+
+def test_an_env_of_other_action_bounds_and_a_new_env_without_a_reset_say_what_to_do(tmp_path):
+    from gymnasium import spaces
+
+    class Narrow(gym.ActionWrapper):  # Pendulum's sizes, other bounds
+        def __init__(self, env):
+            super().__init__(env)
+            self.action_space = spaces.Box(-1.0, 1.0, (1,), np.float32)
+
+        def action(self, action):
+            return action
+
+    model = MADDPG("MlpPolicy", "Pendulum-v1", **FAST)
+    model.save(tmp_path / "model.zip")
+    narrow = Narrow(gym.make("Pendulum-v1"))
+    calls = {"set_env": lambda: model.set_env(narrow), "load": lambda: MADDPG.load(tmp_path / "model.zip", env=narrow)}
+    for name, call in calls.items():
+        with pytest.raises(ValueError, match=rf"the env given to {name} has the model's action sizes but other bounds"):
+            call()
+    # Loaded onto a new env with force_reset=False: SB3's Monitor refuses the first step, and the fix is said.
+    resumed = MADDPG.load(tmp_path / "model.zip", env=gym.make("Pendulum-v1"), force_reset=False)
+    model.learn(10)
+    resumed._last_obs = model._last_obs  # as a model saved mid-training has it
+    with pytest.raises(RuntimeError, match=r"needs reset: .*env the model was trained with \(model.get_env\(\)\)"):
+        resumed.learn(10, reset_num_timesteps=False)

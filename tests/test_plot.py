@@ -282,6 +282,10 @@ def test_rates_of_runs_whose_logs_are_gone_are_refused_not_drawn_empty(small_log
     err = capsys.readouterr().err
     assert refused.value.code == 2 and "1 of 1 run(s) have no lr/critic or lr/actor_norm scalars" in err
     assert "tb/ folder is gone" in err and not (tmp_path / "figures").exists()
+    # Asked beside a figure that can be drawn, it is left out with a warning, and the other is written.
+    assert main(["curves", "rates", "--input", str(logs), "--output", str(tmp_path / "figures")]) == 0
+    assert "That figure is left out" in capsys.readouterr().err
+    assert sorted(path.name for path in (tmp_path / "figures").iterdir()) == ["curves_maddpg.pdf", "curves_maddpg.png"]
     (tmp_path / "file").write_text("mine")
     with pytest.raises(SystemExit) as refused:
         main(["curves", "--input", str(small_log), "--output", str(tmp_path / "file")])

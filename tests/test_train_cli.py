@@ -58,7 +58,7 @@ def test_bad_arguments():
         parse_key_values(["m"])
     # A misspelt boolean was a truthy string: `continuous_actions=Tru` asked for continuous actions by accident.
     for word, meant in (("Tru", "True"), ("fals", "False"), ("flase", "False"), ("nul", "None")):
-        with pytest.raises(ValueError, match=rf"did you mean k={meant}\? .*quote it, k='{word}'"):
+        with pytest.raises(ValueError, match=rf"did you mean k={meant}\? .*quote it, \"k='{word}'\" on a command"):
             parse_key_values([f"k={word}"])
     assert parse_key_values(["k='Tru'", "j=one", "i=tree"]) == {"k": "Tru", "j": "one", "i": "tree"}
 
@@ -155,13 +155,24 @@ def test_a_second_run_into_the_same_output_keeps_the_first_model_unless_told_to_
         _train(out, "gamma=0.5", "--overwrite")
     assert "the run it was replacing is back" in capsys.readouterr().err
     monkeypatch.setattr(MADDPG, "learn", fail(KeyboardInterrupt()))
-    assert _train(out, "gamma=0.5", "--overwrite") == 130
-    assert "Interrupted at 60 of 200 env steps: the model trained so far is in" in capsys.readouterr().err
-    assert MADDPG.load(out / "interrupted_model.zip").gamma == 0.5
-    assert {name: (out / name).read_bytes() for name in ("model.zip", "config.json")} == saved
-    assert [path.name for path in (out / "tb").iterdir()] == [logs.name]
-    assert sorted(path.name for path in logs.iterdir()) == events
-    assert not (out / ".replaced").exists()
+    for attempt in ("interrupted", "interrupted_2"):  # a second interruption keeps the first's run too
+        assert _train(out, "gamma=0.5", "--overwrite") == 130
+        err = capsys.readouterr().err
+        so_far = "the run so far (its model, config.json and tensorboard logs) is in"
+        assert f"Interrupted at 60 of 200 env steps: {so_far} {out / attempt}; the run it was replacing is back" in err
+        assert MADDPG.load(out / attempt / "model.zip").gamma == 0.5
+        config = json.loads((out / attempt / "config.json").read_text())
+        assert config["interrupted_at"] == 60 and "gamma=0.5" in config["hyperparams"]
+        assert any((out / attempt / "tb").rglob("events.out.tfevents.*"))
+        assert {name: (out / name).read_bytes() for name in ("model.zip", "config.json")} == saved
+        assert [path.name for path in (out / "tb").iterdir()] == [logs.name]
+        assert sorted(path.name for path in logs.iterdir()) == events
+        assert not (out / ".replaced").exists()
+    # Into a fresh output: the interrupted run is kept beside nothing, and a plain rerun leaves it alone.
+    fresh = tmp_path / "fresh"
+    assert _train(fresh) == 130 and "run it was replacing" not in capsys.readouterr().err
+    monkeypatch.setattr(MADDPG, "learn", real_learn)
+    assert _train(fresh) == 0 and (fresh / "model.zip").is_file() and (fresh / "interrupted" / "model.zip").is_file()
 
     # Killed while training (no handler ran): the next command finds the old run put aside and puts it back.
     (out / ".replaced").mkdir()

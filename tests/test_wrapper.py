@@ -428,6 +428,69 @@ def test_an_agent_that_finishes_early_observes_zeros_while_the_others_go_on():
     assert inner.received[-1] == ["agent_0", "agent_1"]
 
 
+class _ComingAndGoingEnv(ParallelEnv):
+    """
+    agent_0 alone at the start; agent_1 joins after step 1; agent_0 terminates at step 2 and comes back after step
+    3; both truncate at step 5. Each agent observes [its index + 1, t] and earns 1 a step it acted.
+    """
+
+    metadata = {"name": "coming_and_going_v0"}
+    listed = {0: ["agent_0"], 1: ["agent_0", "agent_1"], 2: ["agent_1"], 3: ["agent_0", "agent_1"]}
+
+    def __init__(self):
+        self.possible_agents = ["agent_0", "agent_1"]
+        self.received = []
+
+    def observation_space(self, agent):
+        return spaces.Box(-10, 10, (2,), np.float32)
+
+    def action_space(self, agent):
+        return spaces.Box(-1, 1, (1,), np.float32)
+
+    def reset(self, seed=None, options=None):
+        self.t, self.agents = 0, list(self.listed[0])
+        return {a: np.array([int(a[-1]) + 1, 0], np.float32) for a in self.agents}, {}
+
+    def step(self, actions):
+        assert set(actions) == set(self.agents), f"actions for {sorted(actions)}, agents {self.agents}"
+        self.received.append(sorted(actions))
+        self.t += 1
+        acted = list(self.agents)
+        self.agents = list(self.listed.get(self.t, self.listed[3])) if self.t < 5 else []
+        seen = set(acted) | set(self.agents)
+        obs = {a: np.array([self.possible_agents.index(a) + 1, self.t], np.float32) for a in seen}
+        terminations = {a: a not in self.agents and self.t < 5 for a in acted}
+        truncations = {a: self.t >= 5 for a in acted}
+        return obs, {a: 1.0 for a in acted}, terminations, truncations, {a: {} for a in seen}
+
+
+def test_agents_that_join_late_or_come_back_act_from_the_step_they_are_listed():
+    # agent_1 absent at reset used to be refused; agent_0 listed again after it finished was silently ignored
+    # (zeros, no action), and an env checking that every listed agent acted failed on its own KeyError.
+    inner = _ComingAndGoingEnv()
+    env = JointActionWrapper(inner)
+    obs, _ = env.reset()
+    steps = [(obs.tolist(), None, False, False)]
+    for _ in range(5):
+        obs, reward, terminated, truncated, _ = env.step(np.zeros(2, np.float32))
+        steps.append((obs.tolist(), reward, terminated, truncated))
+    assert inner.received == [["agent_0"], ["agent_0", "agent_1"], ["agent_1"], ["agent_0", "agent_1"],
+                              ["agent_0", "agent_1"]]  # fmt: skip
+    assert [obs for obs, *_ in steps] == [[1, 0, 0, 0], [1, 1, 2, 1], [1, 2, 2, 2], [1, 3, 2, 3], [1, 4, 2, 4],
+                                          [1, 5, 2, 5]]  # fmt: skip
+    assert [reward for _, reward, *_ in steps[1:]] == [0.5, 1.0, 0.5, 1.0, 1.0]
+    assert [(terminated, truncated) for *_, terminated, truncated in steps] == [(False, False)] * 5 + [(False, True)]
+    from sb3_adama import MADDPG
+
+    MADDPG("MlpPolicy", _ComingAndGoingEnv(), learning_starts=5, batch_size=4, seed=0).learn(30)
+    inner.listed = {0: ["agent_2"]}
+    with pytest.raises(ValueError, match=r"\['agent_2'\] are not in its possible_agents.*List every agent"):
+        env.reset()
+    inner.listed = {0: []}
+    with pytest.raises(ValueError, match="with agents \\[\\], none: .*at least one of them"):
+        env.reset()
+
+
 def test_a_team_whose_last_agents_terminate_ends_terminated_and_end_mode_ends_at_the_first():
     env = JointActionWrapper(_EarlyFinishEnv(finish_at=(2, 3), truncate=(True, False)))
     env.reset()

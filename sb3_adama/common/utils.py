@@ -76,7 +76,7 @@ def parse_key_values(pairs: list[str] | None) -> dict[str, Any]:
                 meant = repr(words[close[0]])
                 raise ValueError(
                     f"{pair}: did you mean {key}={meant}? (A bare word is read as a string: quote it, "
-                    f"{key}='{value}', if a string is meant.)"
+                    f"\"{key}='{value}'\" on a command line, if a string is meant.)"
                 ) from None
             out[key] = value
     return out

@@ -51,6 +51,7 @@ class DOP(MADDPG):
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MlpPolicy": MlpPolicy}
     policy: DOPPolicy
+    _decomposed_critic: ClassVar[bool] = True
 
     def _setup_model(self) -> None:
         super()._setup_model()

@@ -176,6 +176,11 @@ class JointActionWrapper(gym.Env):
     ``truncated`` (the team's future value is bootstrapped). With ``finished_agents="end"`` the episode ends for
     all as soon as any agent's does, ``terminated`` / ``truncated`` as that agent's.
 
+    Agents that join later (PettingZoo lets ``env.agents`` grow): an agent of ``possible_agents`` that is not in
+    ``env.agents`` at ``reset``, or that comes back into ``env.agents`` after it finished, observes zeros and is
+    given no action until the step at which the env lists it in ``env.agents`` with an observation; from then on it
+    acts, observes and earns as the others.
+
     :param env: the PettingZoo parallel env (an AEC env must be converted first with
         ``pettingzoo.utils.conversions.aec_to_parallel``)
     :param append_state: append the env's global ``state()`` to the joint observation; the critic then
@@ -385,12 +390,17 @@ class JointActionWrapper(gym.Env):
             )
         observations, infos = result
         live = list(getattr(self.parallel_env, "agents", self.agents))
-        if len(live) != len(self.agents) or set(live) != set(self.agents):  # names need not be of one sortable type
+        unknown = [agent for agent in live if agent not in self.agents]
+        if unknown or not live:
             raise ValueError(
-                f"The env started an episode with agents {live}, not its possible_agents {self.agents}. "
-                "JointActionWrapper needs every agent present when an episode starts."
+                f"The env started an episode with agents {live}"
+                + (f", of which {unknown} are not in its possible_agents {self.agents}" if unknown else ", none")
+                + ": the joint action and observation have a place for each agent of possible_agents, fixed when "
+                "the wrapper is made. List every agent that can ever take part in possible_agents, and start each "
+                "episode with at least one of them."
             )
-        self._active = set(self.agents)
+        # Agents absent at the start observe zeros until they join (see the class's text).
+        self._active = set(live)
         self._success = {}
         return self._joint_obs(observations), self._info({"agent_infos": _own_copy(infos)}, infos)
 
@@ -467,6 +477,11 @@ class JointActionWrapper(gym.Env):
                 f"Agents {absent} left the episode without terminating or truncating: an agent that leaves must "
                 "say so in `terminations` or `truncations` at the step it leaves (and give its final observation)."
             )
+        # Agents that join at this step (listed in env.agents again, or for the first time, with an observation).
+        listed = getattr(self.parallel_env, "agents", None)
+        if listed is not None:
+            joining = [agent for agent in listed if agent in self.agents and agent not in self._active]
+            self._active.update(agent for agent in joining if agent in observations)
         joint_obs = self._joint_obs(observations, check_finite)  # the finishing agents' final observations included
         if self.finished_agents == "end":
             terminated = any(bool(terminations.get(agent, False)) for agent in self.agents)

@@ -217,7 +217,8 @@ def run_one(
         if differ:
             raise ValueError(
                 f"{spec.path} was begun with other settings ({', '.join(differ)}), by another command on this output: "
-                "its checkpoints are kept. Rerun with its settings (its config.json), or use another --output."
+                "its checkpoints are kept. Rerun with its settings (its config.json, or its checkpoints' state.json "
+                "where that is lost), or use another --output (a grid search: another --study-name)."
             )
         why = finished_without_summary(spec)
         if why is not None:
@@ -234,7 +235,8 @@ def _finished_summary(spec: RunSpec) -> dict[str, Any]:
     if differ:
         raise ValueError(
             f"{spec.path} was finished with other settings ({', '.join(differ)}), by another command on this "
-            "output: it is kept as it is. Use another --output for these settings."
+            "output: it is kept as it is. Use another --output for these settings (a grid search: another "
+            "--study-name)."
         )
     return read_summary(spec.path)
 
@@ -255,11 +257,15 @@ def _train(spec: RunSpec, report: Callable[..., None] | None) -> dict[str, Any]:
             )
         elif reasons:
             print(f"{spec.name}: starting again from scratch", file=sys.stderr)
+        elif any(spec.path.iterdir()):
+            print(f"{spec.name}: no checkpoint to continue from: starting again from scratch", file=sys.stderr)
     if checkpoint is None:
         shutil.rmtree(spec.path, ignore_errors=True)
         spec.path.mkdir(parents=True)
+    if checkpoint is None or not _readable_config(spec.path):
+        # A run continued after its config.json was lost gets it back (its checkpoint was of these settings).
         config = {"settings": settings, "sb3_adama": __version__, "torch": th.__version__, **package_versions()}
-        (spec.path / "config.json").write_text(json.dumps(config, indent=2))
+        write_atomic(spec.path / "config.json", json.dumps(config, indent=2))
 
     # Every copy of a DummyVecEnv replays from a seed and its episode's actions, so that a checkpoint restores it.
     env = make_env(spec.env_id, spec.n_envs, spec.seed, dict(spec.env_kwargs), wrapper=ReplayableEnv)
@@ -340,6 +346,13 @@ def _train(spec: RunSpec, report: Callable[..., None] | None) -> dict[str, Any]:
     write_atomic(spec.path / "done.json", json.dumps(summary, indent=2))
     remove_checkpoints(spec.path)
     return summary
+
+
+def _readable_config(run_dir: pathlib.Path) -> bool:
+    try:
+        return isinstance(json.loads((run_dir / "config.json").read_text())["settings"], dict)
+    except (OSError, ValueError, KeyError, TypeError):
+        return False
 
 
 def _read_pickle(path: pathlib.Path) -> Any:

@@ -6,7 +6,6 @@ The runs of a comparison: :class:`RunSpec` (one run: what it trains and where it
 from __future__ import annotations
 
 import copy
-import csv
 import dataclasses
 import json
 import pathlib
@@ -150,20 +149,13 @@ def settings_differ(spec: RunSpec) -> list[str]:
 
 def finished_without_summary(spec: RunSpec) -> str | None:
     """
-    Why ``spec``'s folder holds a finished run although its ``done.json`` is gone (its final model, or evaluations
-    up to its budget, with no checkpoint to continue from), or None: such a run must not be trained again over
-    what it saved.
+    Why ``spec``'s folder holds a finished run although its ``done.json`` is gone (its final ``model.zip``, written
+    after the last evaluation, with no checkpoint to continue from), or None: such a run must not be trained again
+    over its model. (A run saved without its model is trained again: the same seed gives the same evaluations.)
     """
     if spec.is_done() or not spec.path.is_dir() or any((spec.path / name).is_dir() for name in CHECKPOINT_NAMES):
         return None
-    if (spec.path / "model.zip").is_file():
-        return "its final model.zip"
-    try:
-        with (spec.path / "evaluations.csv").open(newline="") as file:
-            last = max((int(float(row["timesteps"])) for row in csv.DictReader(file)), default=0)
-    except (OSError, ValueError, KeyError, TypeError):
-        return None
-    return f"its evaluations.csv up to {last:,} env steps" if last >= spec.timesteps else None
+    return "its final model.zip" if (spec.path / "model.zip").is_file() else None
 
 
 def check_finished(specs: Sequence[RunSpec]) -> None:
@@ -190,8 +182,8 @@ def check_finished(specs: Sequence[RunSpec]) -> None:
         raise ValueError(
             f"{len(found)} unfinished run(s) were started with other settings than these, e.g. "
             f"{'; '.join(found[:3])}. Their checkpoints would be thrown away: rerun with the settings they were "
-            "started with (their config.json) to continue them, use another --output, or delete their folders to "
-            "start them again with these settings."
+            "started with (their config.json, or their checkpoints' state.json where that is lost) to continue them, "
+            "use another --output, or delete their folders to start them again with these settings."
         )
     if orphans:
         raise ValueError(

@@ -146,6 +146,75 @@ def _check_spaces(observation_space: spaces.Space, action_space: spaces.Space) -
         raise ValueError(f"The env's action space {action_space} has {UNBOUNDED_ACTIONS}; {BOUNDED_ACTIONS_ADVICE}")
 
 
+def _check_policy_kwargs(policy_class: type, policy_kwargs: dict[str, Any], algorithm: str) -> None:
+    """A ``ValueError`` naming the keys of ``policy_kwargs`` that ``policy_class`` does not take (a typo, say)."""
+    import difflib
+    import inspect
+
+    parameters = inspect.signature(policy_class.__init__).parameters
+    if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in parameters.values()):
+        return  # a policy of one's own that takes anything
+    known = set(parameters) - {"self", "observation_space", "action_space", "lr_schedule"}
+    unknown = sorted(set(policy_kwargs) - known)
+    if not unknown:
+        return
+    hints = []
+    for key in unknown:
+        if key == "mixer_net_arch":
+            hints.append(f"{key} (DOP's mixing networks: use DOP)")
+        else:
+            close = difflib.get_close_matches(key, known, 1)
+            hints.append(f"{key} (did you mean {close[0]}?)" if close else key)
+    raise ValueError(
+        f"policy_kwargs {', '.join(hints)}: not an argument of {algorithm}'s policy {policy_class.__name__}, "
+        f"which takes {sorted(known)}."
+    )
+
+
+def _mismatch(model: Any, env: GymEnv, given_to: str = "set_env") -> str:
+    """
+    Why ``env``'s joint spaces are not ``model``'s (a model, or the data a saved one was loaded from): their sizes,
+    or (the sizes alike) the bounds of the boxes.
+    """
+    for name in ("observation_space", "action_space"):
+        ours = model[name] if isinstance(model, dict) else getattr(model, name)  # a model, or its saved data
+        theirs = getattr(env, name)
+        if getattr(ours, "shape", None) == getattr(theirs, "shape", None) and ours != theirs:
+            what = "observation" if name == "observation_space" else "action"
+            return (
+                f"the env given to {given_to} has the model's {what} sizes but other bounds: every agent's {what} "
+                "box must have the bounds it had in training (the actors' outputs are scaled to them). Give the env "
+                "the same spaces, or train a model on this one."
+            )
+    return (
+        f"the env given to {given_to} is not laid out as the model's was (its agents' observation or action sizes "
+        "differ). Give it the env the model was trained on, or one with the same agents."
+    )
+
+
+def _saved_algorithm(path: Any) -> str | None:
+    """
+    ``"DOP"`` or ``"MADDPG"`` when the file at ``path`` holds a model with the package's policy of that algorithm
+    (read from the module of its saved policy class), else None (a policy of one's own, a stream, no such file).
+    """
+    import json
+    import zipfile
+
+    if not isinstance(path, (str, pathlib.Path)):
+        return None
+    path = pathlib.Path(path)
+    if not path.is_file() and path.with_suffix(".zip").is_file():
+        path = path.with_suffix(".zip")  # SB3 adds .zip to a name without it
+    try:
+        with zipfile.ZipFile(path) as archive:
+            module = json.loads(archive.read("data"))["policy_class"]["__module__"]
+    except (OSError, KeyError, TypeError, ValueError, zipfile.BadZipFile):
+        return None
+    if not isinstance(module, str):
+        return None
+    return "DOP" if module.startswith("sb3_adama.dop") else "MADDPG" if module.startswith("sb3_adama.maddpg") else None
+
+
 def _unwrapped_constant(learning_rate: Any) -> Any:
     """The number in SB3's ``ConstantSchedule`` (SB3 2.6 and newer), in which rl-zoo wraps a config's number."""
     constant = getattr(sb3_utils, "ConstantSchedule", None)
@@ -228,6 +297,8 @@ class MADDPG(OffPolicyAlgorithm):
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MlpPolicy": MlpPolicy}
+    # DOP sets it: which of the two a saved model must be to be loaded by this class.
+    _decomposed_critic: ClassVar[bool] = False
     policy: MADDPGPolicy
     # The TD3 options' defaults, also for models saved before they existed (a load sets only what was saved).
     policy_delay: int = 1
@@ -395,6 +466,7 @@ class MADDPG(OffPolicyAlgorithm):
                 "Drop these; to encode an agent's observation first (images, dicts), wrap each agent's observation "
                 "on the PettingZoo env so that it becomes a flat Box."
             )
+        _check_policy_kwargs(self.policy_class, self.policy_kwargs, type(self).__name__)
         saved_random_state = self.__dict__.pop("_saved_random_state", None)
         seed = self.seed
         if saved_random_state is not None:
@@ -523,7 +595,12 @@ class MADDPG(OffPolicyAlgorithm):
     def set_env(self, env: GymEnv, force_reset: bool = True) -> None:
         env = self._wrap_env(env, self.verbose)
         self._check_env_layout(env)
-        super().set_env(env, force_reset=force_reset)
+        try:
+            super().set_env(env, force_reset=force_reset)
+        except ValueError as error:
+            if "spaces do not match" not in str(error):
+                raise
+            raise ValueError(f"{error}: {_mismatch(self, env)}") from error
 
     @classmethod
     def load(  # type: ignore[override]
@@ -561,15 +638,30 @@ class MADDPG(OffPolicyAlgorithm):
         if changed:
             # Read by _setup_model, which SB3's load calls once the saved attributes and these are in place.
             kwargs["_lr_changed_at_load"] = changed
+        saved_by = _saved_algorithm(path)
+        if saved_by == "MADDPG" and cls._decomposed_critic:
+            raise ValueError(
+                f"{path} holds a MADDPG model (its policy is sb3_adama's MADDPGPolicy, with a joint critic): load it "
+                f"with MADDPG.load, not {cls.__name__}.load."
+            )
+        if saved_by == "DOP" and not cls._decomposed_critic:
+            # MADDPG(DOPPolicy) is allowed (DOP's critic in MADDPG's update, which is DOP's): said, not refused.
+            warnings.warn(
+                f"{path} holds DOP's policy (a decomposed critic): {cls.__name__}.load gives a {cls.__name__} that "
+                "trains it as DOP does, named MADDPG in its logs. DOP.load gives the DOP model it was saved as.",
+                stacklevel=2,
+            )
         try:
             model = super().load(path, env, device, custom_objects, print_system_info, force_reset, **kwargs)
         except ValueError as error:
             if env is None or "spaces do not match" not in str(error):
                 raise
-            raise ValueError(
-                f"{error}: the env given to load is not laid out as the model's was (its agents' observation or "
-                "action sizes differ). Give load the env the model was trained on, or one with the same agents."
-            ) from error
+            from stable_baselines3.common.save_util import load_from_zip_file
+
+            if isinstance(path, io.BufferedIOBase) and path.seekable():
+                path.seek(0)
+            data, _, _ = load_from_zip_file(path, custom_objects=custom_objects, device="cpu")
+            raise ValueError(f"{error}: {_mismatch(data, env, 'load')}") from error
         if env is not None:
             model._check_env_layout(model.env)
         return model
@@ -779,6 +871,16 @@ class MADDPG(OffPolicyAlgorithm):
         try:
             self._learn_loop(total_timesteps, callback, log_interval)
             callback.on_training_end()
+        except RuntimeError as error:
+            if "needs reset" not in str(error) or reset_num_timesteps:
+                raise
+            # SB3's Monitor, on an env that was never reset: a model loaded (or given set_env) with
+            # force_reset=False onto a new env goes on from the saved last observation, which that env is not at.
+            raise RuntimeError(
+                f"{error}: the model goes on from its last observation (force_reset=False), but this env was never "
+                "reset. Give load (or set_env) the env the model was trained with (model.get_env()) to continue an "
+                "episode, or leave force_reset at True to start a new one."
+            ) from error
         finally:
             # A LearningRateLogger ends the trace at the end of training; a learn() cut short (an exception, Ctrl-C)
             # would leave it growing by one entry per controller step for the rest of the model's life.
