@@ -107,22 +107,36 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--env",
         default="sb3_adama/GoingTogether-v0",
-        help="a Gymnasium id, a PettingZoo registry id (mpe/simple_spread-v4) or module path (mpe2.simple_spread_v4)",
+        help="a Gymnasium id, a PettingZoo registry id (mpe/simple_spread-v4) or module path (mpe2.simple_spread_v4) "
+        "(default: %(default)s)",
     )
     parser.add_argument("--env-kwargs", nargs="*", metavar="KEY=VALUE", help="arguments of the env")
-    parser.add_argument("--n-envs", type=int, default=1, help="number of env copies stepped together")
-    parser.add_argument("--timesteps", type=int, default=30_000, help="env steps to train for (all copies counted)")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--lr-controller", default="adama", help="adama, fixed, adaptive_direction, adaptive_magnitude")
+    parser.add_argument("--n-envs", type=int, default=1, help="env copies stepped together (default: %(default)s)")
+    parser.add_argument(
+        "--timesteps",
+        type=int,
+        default=30_000,
+        help="env steps to train for, all copies counted (default: %(default)s)",
+    )
+    parser.add_argument("--seed", type=int, default=0, help="(default: %(default)s)")
+    parser.add_argument(
+        "--lr-controller",
+        default="adama",
+        help="adama, fixed, adaptive_direction, adaptive_magnitude (default: %(default)s)",
+    )
     parser.add_argument("--lr-controller-kwargs", nargs="*", metavar="KEY=VALUE", help="e.g. m=50 order=2")
-    parser.add_argument("--learning-rate", type=float, default=2e-2, help="the rate budget l = l_c + ||l_a||")
+    parser.add_argument(
+        "--learning-rate", type=float, default=2e-2, help="the rate budget l = l_c + ||l_a|| (default: %(default)s)"
+    )
     parser.add_argument(
         "--optimizer",
         choices=sorted(OPTIMIZERS),
         help="the networks' optimizer (default: adam, or the optimizer_class of --hyperparams policy_kwargs)",
     )
     parser.add_argument("--hyperparams", nargs="*", metavar="KEY=VALUE", help="other MADDPG arguments, e.g. gamma=0.96")
-    parser.add_argument("--output", default="runs/train", help="directory for the model, its config and logs")
+    parser.add_argument(
+        "--output", default="runs/train", help="directory for the model, its config and logs (default: %(default)s)"
+    )
     parser.add_argument(
         "--eval-episodes",
         type=int,
@@ -135,7 +149,7 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="replace a model already in OUTPUT, and its tensorboard logs (without it, such a run is refused)",
     )
-    parser.add_argument("--device", default="auto")
+    parser.add_argument("--device", default="auto", help="torch device (default: %(default)s)")
     parser.add_argument("--no-progress-bar", action="store_true", help="hide the progress bar")
     return parser
 

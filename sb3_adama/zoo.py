@@ -265,7 +265,14 @@ def _with_config(args: list[str], scratch: pathlib.Path) -> list[str]:
             "both in the entry (n_timesteps is the training budget in env steps, which -n replaces), e.g. "
             "`n_timesteps: 100000` and `policy: MlpPolicy`."
         )
-    _check_entry_keys(known.algo, {**entry, **params}, key or "default", known.conf_file)
+    _check_entry_keys(known.algo, entry, f"The entry {key or 'default'!r} of {known.conf_file}")
+    _check_entry_keys(known.algo, params, "-params")
+    given_rate = params.get("learning_rate")
+    if given_rate is not None and isinstance(_literal(given_rate), str):
+        raise ValueError(
+            f"-params learning_rate:{given_rate}: {known.algo}'s learning_rate is its controller's rate budget, a "
+            "number (e.g. learning_rate:0.002), not a schedule."
+        )
     if "learning_rate" not in params and isinstance(entry.get("learning_rate"), str):  # rl-zoo's lin_ schedules
         raise ValueError(
             f"The entry {key or 'default'!r} of {known.conf_file} has learning_rate {entry['learning_rate']!r}: "
@@ -287,10 +294,19 @@ _ZOO_KEYS = (
 )  # fmt: skip
 
 
-def _check_entry_keys(algo: str, entry: dict[str, Any], key: str, conf_file: str) -> None:
+def _literal(text: str) -> Any:
+    """``-params``' value as rl-zoo reads it (a Python literal), or the text itself."""
+    try:
+        return ast.literal_eval(text)
+    except (ValueError, SyntaxError):
+        return text
+
+
+def _check_entry_keys(algo: str, entry: dict[str, Any], source: str) -> None:
     """
-    A ``ValueError`` for a key of the entry that neither rl-zoo nor the algorithm's constructor takes (a typo):
-    rl-zoo would fail on it with a ``TypeError`` from the constructor, after making the run's folder.
+    A ``ValueError`` for a key of a config entry or of ``-params`` (``source`` names which) that neither rl-zoo nor
+    the algorithm's constructor takes (a typo): rl-zoo would fail on it with a ``TypeError`` from the constructor,
+    after making the run's folder.
     """
     import difflib
     import inspect
@@ -306,8 +322,8 @@ def _check_entry_keys(algo: str, entry: dict[str, Any], key: str, conf_file: str
             for name in unknown
         ]
         raise ValueError(
-            f"The entry {key!r} of {conf_file} has {', '.join(hints)}: neither one of rl-zoo's keys nor an argument "
-            f"of {cls.__name__}. Correct or remove it."
+            f"{source} has {', '.join(hints)}: neither one of rl-zoo's keys nor an argument of {cls.__name__}. "
+            "Correct or remove it."
         )
 
 
@@ -335,27 +351,40 @@ def _check_budget(args: list[str]) -> None:
         )
 
 
-def _remove_unfinished_runs(folders: list[pathlib.Path]) -> None:
+def _remove_unfinished_runs(folders: list[pathlib.Path], optimized: bool = False) -> None:
     """
-    After a failed ``train``: remove the run folders it made that hold nothing but rl-zoo's settings files and
-    monitor files without an episode (no model, no checkpoint, no evaluation), which ``enjoy`` would otherwise take
-    for the latest run, passing over a trained one.
+    Remove the run folders this ``train`` made that hold no model, which ``enjoy`` would otherwise take for the
+    latest run, passing over a trained one: after a failed ``train``, those holding nothing but rl-zoo's settings
+    files and monitor files without an episode (no checkpoint, no evaluation); after ``-optimize`` (``optimized``),
+    which trains its trials elsewhere (its report is rl-zoo's ``report_...`` file), those without a model file.
     """
 
     def empty(file: pathlib.Path) -> bool:
         if file.suffix in (".yml", ".yaml"):
             return True
+        if optimized:
+            return file.suffix not in (".zip", ".npz", ".pkl")
         # A Monitor's file: a JSON line and the column names, then a line per episode.
         return file.name.endswith("monitor.csv") and len(file.read_text().splitlines()) <= 2
 
     for path in folders:
         if path.is_dir() and all(empty(file) for file in path.rglob("*") if file.is_file()):
             shutil.rmtree(path, ignore_errors=True)
+            why = "-optimize trains no model there" if optimized else "the failed run left it without a model"
             print(
-                f"python -m sb3_adama.zoo train: removed {path}, which the failed run left without a model (enjoy "
-                "would have looked there first)",
+                f"python -m sb3_adama.zoo train: removed {path} ({why}; enjoy would have looked there first)",
                 file=sys.stderr,
             )
+
+
+def _make_sqlite_folder(args: list[str]) -> None:
+    """The folder of ``--storage sqlite:///path/to.db`` (SQLite makes the file, not its folder)."""
+    for index, arg in enumerate(args):
+        value = args[index + 1] if arg == "--storage" and index + 1 < len(args) else None
+        if arg.startswith("--storage="):
+            value = arg.split("=", 1)[1]
+        if value and value.startswith("sqlite:///") and len(value) > len("sqlite:///"):
+            pathlib.Path(value[len("sqlite:///") :]).parent.mkdir(parents=True, exist_ok=True)
 
 
 # rl-zoo's options that the launcher reads: the short form, the long form, and the shortest abbreviation of the
@@ -449,6 +478,8 @@ def main(argv: list[str] | None = None) -> int:
         module_name, function = SCRIPTS[script]
         run = getattr(importlib.import_module(module_name), function)
         sys.argv = [f"python -m sb3_adama.zoo {script}", *rest]
+        if script == "train":
+            _make_sqlite_folder(rest)
         made = len(MADE_RUN_FOLDERS)
         try:
             run()
@@ -456,6 +487,9 @@ def main(argv: list[str] | None = None) -> int:
             if script == "train":
                 _remove_unfinished_runs(MADE_RUN_FOLDERS[made:])
             raise
+        if script == "train":
+            # -optimize trains its trials elsewhere and leaves its run folder without a model.
+            _remove_unfinished_runs(MADE_RUN_FOLDERS[made:], optimized=True)
     return 0
 
 

@@ -144,7 +144,7 @@ def test_launcher_trains_1k_steps_from_a_config_then_enjoy_replays_it(tmp_path):
 
 
 def test_optimize_tunes_the_configured_controller(tmp_path):
-    storage = f"sqlite:///{tmp_path / 'optuna.db'}"
+    storage = f"sqlite:///{tmp_path / 'new folder' / 'optuna.db'}"  # its folder made (SQLite makes only the file)
     run_cli(
         "train", "--algo", "maddpg", "--env", "sb3_adama/GoingTogether-v0", "--conf-file", str(CONFIGS["maddpg"]),
         "-n", "300", "-params", "learning_starts:100", "batch_size:32", "lr_controller:'fixed'", "-optimize",
@@ -161,6 +161,8 @@ def test_optimize_tunes_the_configured_controller(tmp_path):
         rebuilt = convert_lr_controller_params(trial.params)
         controller = make_lr_controller(rebuilt["lr_controller"], rebuilt["lr_controller_kwargs"], 1.0)
         assert controller.critic_lr == trial.params["critic_lr"]
+    # -optimize trains no model in its run folder: removed, so that `enjoy` looks at the last trained run.
+    assert not list((tmp_path / "logs" / "maddpg").glob("sb3_adama-GoingTogether-v0_*"))
 
 
 def test_sampler_tunes_m_and_keeps_the_other_adama_settings():
@@ -310,7 +312,10 @@ def test_train_refuses_a_budget_below_one_step_and_a_mistyped_key_before_rl_zoo_
     assert main(["train", "--algo", "maddpg", "--env", "gt", "-f", str(tmp_path / "logs"), *conf]) == 2
     assert "has batch_sise (did you mean batch_size?): neither one of rl-zoo's keys" in capsys.readouterr().err
     assert main(["train", "--algo", "maddpg", "--env", "gt", "-f", str(tmp_path), "-params", "gama:0.9"]) == 2
-    assert "has gama (did you mean gamma?)" in capsys.readouterr().err
+    assert "-params has gama (did you mean gamma?)" in capsys.readouterr().err
+    schedule = ["-params", "learning_rate:'lin_1'"]
+    assert main(["train", "--algo", "maddpg", "--env", "gt", "-f", str(tmp_path), *schedule]) == 2
+    assert "learning_rate:'lin_1': maddpg's learning_rate is its controller's rate" in capsys.readouterr().err
     assert os.listdir(tmp_path) == ["typo.yml"]
 
 
