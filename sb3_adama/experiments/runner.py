@@ -77,6 +77,7 @@ from sb3_adama.experiments.spec import (  # noqa: F401
     DEFAULT_CHECKPOINT_FREQ,
     RunSpec,
     check_finished,
+    config_settings,
     finished_without_summary,
     plan_runs,
     settings_differ,
@@ -262,7 +263,7 @@ def _train(spec: RunSpec, report: Callable[..., None] | None) -> dict[str, Any]:
     if checkpoint is None:
         shutil.rmtree(spec.path, ignore_errors=True)
         spec.path.mkdir(parents=True)
-    if checkpoint is None or not _readable_config(spec.path):
+    if checkpoint is None or config_settings(spec.path) is None:
         # A run continued after its config.json was lost gets it back (its checkpoint was of these settings).
         config = {"settings": settings, "sb3_adama": __version__, "torch": th.__version__, **package_versions()}
         write_atomic(spec.path / "config.json", json.dumps(config, indent=2))
@@ -346,13 +347,6 @@ def _train(spec: RunSpec, report: Callable[..., None] | None) -> dict[str, Any]:
     write_atomic(spec.path / "done.json", json.dumps(summary, indent=2))
     remove_checkpoints(spec.path)
     return summary
-
-
-def _readable_config(run_dir: pathlib.Path) -> bool:
-    try:
-        return isinstance(json.loads((run_dir / "config.json").read_text())["settings"], dict)
-    except (OSError, ValueError, KeyError, TypeError):
-        return False
 
 
 def _read_pickle(path: pathlib.Path) -> Any:

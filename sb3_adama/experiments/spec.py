@@ -117,25 +117,31 @@ def jsonable(value: Any) -> Any:
     return repr(value)
 
 
+def _stored_settings(path: pathlib.Path) -> dict[str, Any] | None:
+    """The ``settings`` of a JSON file (a run's ``config.json``, a checkpoint's ``state.json``), None if unreadable."""
+    try:
+        stored = json.loads(path.read_text())["settings"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    return stored if isinstance(stored, dict) else None
+
+
+def config_settings(run_dir: pathlib.Path) -> dict[str, Any] | None:
+    """The settings in the run's ``config.json``, or None where it is missing or unreadable."""
+    return _stored_settings(run_dir / "config.json")
+
+
 def recorded_settings(run_dir: pathlib.Path) -> dict[str, Any] | None:
     """
     The settings the run in ``run_dir`` was trained with: its ``config.json``'s or, where that file is missing or
-    unreadable, its checkpoints' own (each ``state.json`` records them); None where nothing in the folder says.
+    unreadable, its checkpoints' own (each ``state.json`` records them); None where nothing in the folder says (a
+    folder cut short when its run began, before any checkpoint: nothing of that run to lose).
     """
-    try:
-        stored = json.loads((run_dir / "config.json").read_text())["settings"]
-        if isinstance(stored, dict):
+    for path in (run_dir / "config.json", *(run_dir / name / "state.json" for name in CHECKPOINT_NAMES)):
+        stored = _stored_settings(path)
+        if stored is not None:
             return stored
-    except (OSError, ValueError, KeyError, TypeError):
-        pass
-    for name in CHECKPOINT_NAMES:
-        try:
-            stored = json.loads((run_dir / name / "state.json").read_text())["settings"]
-        except (OSError, ValueError, KeyError, TypeError):
-            continue
-        if isinstance(stored, dict):
-            return stored
-    return None  # a folder cut short when its run began (no checkpoint yet): nothing of that run to lose
+    return None
 
 
 def settings_differ(spec: RunSpec) -> list[str]:
