@@ -294,11 +294,13 @@ def test_ctrl_c_stops_the_grid_in_one_line_without_a_traceback(tmp_path):
     command = grid_command(tmp_path, "--timesteps", "20000", "--eval-freq", "5000")
     process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        lines = []
-        while not any("started" in line for line in lines):  # stdout closes if the command ends: "" then
-            lines.append(process.stdout.readline())
-            assert lines[-1] or process.poll() is None, "".join(lines)
-        time.sleep(2)  # inside the training loop
+        # Inside the training loop: once the run has written its first evaluation. (Not a fixed sleep after "started":
+        # a SIGINT that lands in torch's lazy import of torch._dynamo, as the first optimizer is built, is caught as
+        # everywhere else, but CPython then ends the process by SIGINT, returncode -2, which a shell shows as 130.)
+        deadline = time.monotonic() + 120
+        while not any(tmp_path.rglob("progress.json")):
+            assert process.poll() is None and time.monotonic() < deadline, process.communicate()
+            time.sleep(0.1)
         process.send_signal(signal.SIGINT)
         _, err = process.communicate(timeout=120)
     finally:
