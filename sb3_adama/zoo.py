@@ -332,23 +332,16 @@ def _check_budget(args: list[str]) -> None:
     ``train``'s ``-n``, if given, must be a budget of at least one env step: rl-zoo reads ``-n 0`` or ``-n -5`` as
     "not given" and trains the entry's whole ``n_timesteps``.
     """
-    import argparse
-
-    parser = argparse.ArgumentParser(add_help=False)
-    parser.add_argument("-n", "--n-timesteps", dest="n")
-    try:
-        known, _ = parser.parse_known_args(args)
-    except SystemExit:  # -n without a value: rl-zoo's parser says so
-        return
-    try:
-        value = int(known.n) if known.n is not None else None
-    except ValueError:
-        return  # not a number: rl-zoo's parser says so
-    if value is not None and value < 1:
-        raise ValueError(
-            f"-n {known.n}: the budget must be at least 1 env step (rl-zoo would read it as not given, and train the "
-            "entry's whole n_timesteps). Leave -n out for that."
-        )
+    for value in _option_values(args, _N_TIMESTEPS):
+        try:
+            budget = int(value)
+        except ValueError:
+            continue  # not a number: rl-zoo's parser says so
+        if budget < 1:
+            raise ValueError(
+                f"-n {value}: the budget must be at least 1 env step (rl-zoo would read it as not given, and train "
+                "the entry's whole n_timesteps). Leave -n out for that."
+            )
 
 
 def _remove_unfinished_runs(folders: list[pathlib.Path], optimized: bool = False) -> None:
@@ -379,11 +372,8 @@ def _remove_unfinished_runs(folders: list[pathlib.Path], optimized: bool = False
 
 def _make_sqlite_folder(args: list[str]) -> None:
     """The folder of ``--storage sqlite:///path/to.db`` (SQLite makes the file, not its folder)."""
-    for index, arg in enumerate(args):
-        value = args[index + 1] if arg == "--storage" and index + 1 < len(args) else None
-        if arg.startswith("--storage="):
-            value = arg.split("=", 1)[1]
-        if value and value.startswith("sqlite:///") and len(value) > len("sqlite:///"):
+    for value in _option_values(args, _STORAGE):
+        if value.startswith("sqlite:///") and len(value) > len("sqlite:///"):
             pathlib.Path(value[len("sqlite:///") :]).parent.mkdir(parents=True, exist_ok=True)
 
 
@@ -393,6 +383,8 @@ _CONF = ("-conf", "--conf-file", "--conf")
 _PARAMS = ("-params", "--hyperparams", "--hy")
 _ENV_KWARGS = ("--env-kwargs", "--env-kwargs", "--env-")
 _EVAL_ENV_KWARGS = ("--eval-env-kwargs", "--eval-env-kwargs", "--eval-env")
+_N_TIMESTEPS = ("-n", "--n-timesteps", "--n-ti")
+_STORAGE = ("--storage", "--storage", "--sto")
 
 
 def _matches(arg: str, option: tuple[str, str, str]) -> bool:

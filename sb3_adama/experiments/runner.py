@@ -17,7 +17,7 @@ A run lives in ``OUTPUT/<algo>/<env>/<method>/seed_<k>/``:
 - ``done.json``: its summary, written last: a run with it is finished and never trained again; a run folder
   without it is an interrupted run: when the command runs again it continues from its last good checkpoint (and
   gives the same evaluations and final model as a run straight through), or, without one, starts again (unless the
-  folder holds a finished run's ``model.zip`` or evaluations up to its budget: a lost ``done.json``, refused).
+  folder holds a finished run's ``model.zip``: a lost ``done.json``, refused).
 
 ``OUTPUT/results.csv`` (every evaluation of every finished run) and ``OUTPUT/summary.csv`` (one line per finished
 run) are rebuilt from those files whenever a run finishes.
