@@ -272,14 +272,50 @@ def test_callbacks_and_tensorboard_keys(tmp_path):
             Count.calls += 1
             return True
 
-    model = MADDPG("MlpPolicy", make_toy_env(), seed=0, tensorboard_log=str(tmp_path), **FAST)
-    model.learn(400, callback=Count(), log_interval=1, progress_bar=True)
+    class Rates(BaseCallback):
+        """The controller's rates as each rollout starts: those of the train() call before it."""
+
+        after_train: list[tuple[int, dict[str, float]]] = []
+
+        def _on_rollout_start(self) -> None:
+            controller, agents = self.model.lr_controller, self.model.policy.agent_layout["agents"]
+            rates = {"critic": controller.critic_lr, "actor_norm": float(np.linalg.norm(controller.actor_lrs))}
+            rates |= {f"actor/{agent}": lr for agent, lr in zip(agents, controller.actor_lrs)}
+            Rates.after_train.append((self.num_timesteps, rates))
+
+        def _on_step(self) -> bool:
+            return True
+
+    model = MADDPG(
+        "MlpPolicy", make_toy_env(), seed=0, tensorboard_log=str(tmp_path), lr_controller="adama",
+        lr_controller_kwargs=dict(l=0.03, m=1.0), **FAST,
+    )  # fmt: skip
+    model.learn(400, callback=[Count(), Rates()], log_interval=1, progress_bar=True)
     assert Count.calls == 400
     run_dir = next(tmp_path.iterdir())
     events = EventAccumulator(str(run_dir))
     events.Reload()
     tags = set(events.Tags()["scalars"])
     assert {"train/critic_loss", "train/actor_loss", "rollout/ep_rew_mean", "rollout/exploration_rate"} <= tags
+    # The learning rates are visible without LearningRateLogger, as SB3 logs train/learning_rate: a dump within a
+    # rollout writes the rates of the train() call before that rollout.
+    critic = events.Scalars("train/learning_rate/critic")
+    assert len({point.value for point in critic}) > 1, "the rates adapt over the run"
+    for name in Rates.after_train[-1][1]:
+        for point in events.Scalars(f"train/learning_rate/{name}"):
+            expected = [rates[name] for start, rates in Rates.after_train if start < point.step][-1]
+            assert point.value == pytest.approx(expected, rel=1e-6), (name, point.step)
+
+
+@pytest.mark.parametrize("algo", [MADDPG, DOP])
+def test_no_env_is_refused_saying_what_to_give_and_load_still_needs_none(algo, tmp_path):
+    # SB3 itself fails on a missing observation_space attribute.
+    with pytest.raises(ValueError, match=rf"needs an env .*{algo.__name__}\.load"):
+        algo("MlpPolicy", None)
+    env = make_toy_env(append_state=algo is DOP)
+    algo("MlpPolicy", env, **FAST).save(tmp_path / "model.zip")
+    loaded = algo.load(tmp_path / "model.zip")  # no env: SB3's load builds the model without one
+    assert loaded.get_env() is None and loaded.predict(env.observation_space.sample())[0] in env.action_space
 
 
 @pytest.mark.parametrize(

@@ -370,6 +370,12 @@ class MADDPG(OffPolicyAlgorithm):
                 f"{lr_controller.n_agents} agents, {lr_controller.n_updates} updates): give each model a controller "
                 "of its own (a new instance, or the alias and lr_controller_kwargs)."
             )
+        if env is None and _init_setup_model:
+            # SB3 fails later, on a missing attribute: the networks' sizes come from the env.
+            raise ValueError(
+                f"{type(self).__name__} needs an env to size its networks: a PettingZoo parallel env, a registered "
+                f"env id (e.g. 'gt') or a JointActionWrapper. To use a saved model, {type(self).__name__}.load(path)."
+            )
         if target_update_interval < 1:
             raise ValueError(f"target_update_interval must be >= 1, got {target_update_interval}.")
         if not 0.0 <= exploration_final_eps <= 1.0 or not 0.0 <= exploration_initial_eps <= 1.0:
@@ -1024,6 +1030,12 @@ class MADDPG(OffPolicyAlgorithm):
         self.logger.record("train/critic_loss", float(np.mean(critic_losses)))
         if actor_objectives:
             self.logger.record("train/actor_loss", -float(np.mean(actor_objectives)))
+        # The rates now, at SB3's dumps, as SB3 logs train/learning_rate (LearningRateLogger: at every update).
+        rates = controller_values(self.lr_controller, self.policy.agent_layout["agents"])
+        self.logger.record("train/learning_rate/critic", rates["lr/critic"])
+        self.logger.record("train/learning_rate/actor_norm", rates["lr/actor_norm"])
+        for agent in self.policy.agent_layout["agents"]:
+            self.logger.record(f"train/learning_rate/actor/{agent}", rates[f"lr/actor/{agent}"])
 
     def _td_target(
         self, next_obs: th.Tensor, rewards: th.Tensor, dones: th.Tensor, discounts: th.Tensor | float
