@@ -369,3 +369,30 @@ def test_the_rates_table_keeps_maddpg_and_dops_runs_of_one_method_apart(tmp_path
     out = capsys.readouterr().out
     assert "| HalfCheetah-2x3-v0 | DOP adama_adam | 1 | 10; 10–10 | – | 0.0020 | 0.0001 |" in out
     assert "| HalfCheetah-2x3-v0 | MADDPG adama_adam | 2 | 50; 40–60 | – | 0.0020 | 0.0006 |" in out
+
+
+def test_the_directions_table_gives_each_agents_share_and_how_often_it_was_starved_in_each_run(tmp_path, capsys):
+    import json
+    import sys
+
+    directions = load("directions")
+    # Seed 0: agent_1's share falls to 0 after the first fifth of the logged updates, then 0.2; seed 1: both learn.
+    starved = np.r_[np.full(20, 0.7), np.full(60, 0.0), np.full(20, 0.2)]
+    split = {0: (np.r_[np.full(20, 0.7), np.full(80, 1.0)], starved), 1: (np.full(100, 0.6), np.full(100, 0.8))}
+    for seed, (first, second) in split.items():
+        run = tmp_path / "dop" / "sb3_adama-HalfCheetah-2x3-v0" / "adama_adam" / f"seed_{seed}"
+        run.mkdir(parents=True)
+        settings = dict(algo="dop", env="sb3_adama/HalfCheetah-2x3-v0", method="adama_adam", seed=seed)
+        (run / "config.json").write_text(json.dumps({"settings": settings}))
+        (run / "done.json").write_text(json.dumps({"final_mean_return": 1000.0 * (seed + 1)}))
+        rows = ["tag,step,value"] + [
+            f"lr/actor_direction/agent_{k},{step},{value}"
+            for k, values in enumerate((first, second))
+            for step, value in enumerate(values)
+        ]
+        (run / "scalars.csv").write_text("\n".join(rows) + "\n")
+    sys.argv = ["directions.py", str(tmp_path), "--methods", "adama_adam"]
+    directions.main()
+    out = capsys.readouterr().out
+    assert "| DOP | HalfCheetah-2x3-v0 | adama_adam | 0 | 1,000.0 | agent_0 1.000 (0), agent_1 0.050 (75) |" in out
+    assert "| DOP | HalfCheetah-2x3-v0 | adama_adam | 1 | 2,000.0 | agent_0 0.600 (0), agent_1 0.800 (0) |" in out
