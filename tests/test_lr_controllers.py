@@ -235,6 +235,37 @@ def test_auto_m_is_unused_without_magnitude_adaptation() -> None:
     assert controller.actor_lrs[1] > controller.actor_lrs[0]
 
 
+@pytest.mark.parametrize("floor", [0.1, 0.5, 1.0])
+def test_actor_floor_keeps_every_actor_learning_without_compounding(floor: float) -> None:
+    # One actor's contribution far below the other's, as DOP's starved leg in HalfCheetah: eq. (1) alone takes its
+    # share to 0; with a floor its share is the floored mix of eq. (1)'s own direction, which goes on unfloored.
+    d = np.array([1.0, 1e-4])
+    paper, floored = _adama(alpha=0.9), _adama(alpha=0.9, actor_floor=floor)
+    even = np.full(2, 1 / math.sqrt(2))
+    for _ in range(300):
+        paper.step(1.0, d)
+        floored.step(1.0, d)
+        assert floored.critic_lr == paper.critic_lr
+        assert floored.actor_lr_norm == pytest.approx(paper.actor_lr_norm, rel=1e-12)  # ||l_a|| = η in both
+        share = floored.actor_lrs / floored.actor_lr_norm
+        assert np.all(share >= floor / math.sqrt(2) - 1e-12)
+        expected = _direction((1 - floor) * _direction(paper.actor_lrs) + floor * even)
+        np.testing.assert_allclose(share, expected, rtol=1e-9)
+    assert paper.actor_lrs[1] / paper.actor_lr_norm < 1e-3  # starved under the paper's rule
+    assert "actor_floor" in repr(floored) and "actor_floor" not in repr(paper)
+
+
+def test_actor_floor_of_a_controller_saved_without_one_is_zero() -> None:
+    controller = _adama()
+    state = controller.__getstate__()
+    del state["actor_floor"], state["_direction_rates"]  # as saved before the floor existed
+    restored = AdaMa.__new__(AdaMa)
+    restored.__setstate__(state)
+    controller.step(1.0, np.array([1.0, 0.5]))
+    restored.step(1.0, np.array([1.0, 0.5]))
+    np.testing.assert_array_equal(restored.actor_lrs, controller.actor_lrs)
+
+
 # --- state ----------------------------------------------------------------------------------------------------
 
 
@@ -243,7 +274,7 @@ def test_auto_m_is_unused_without_magnitude_adaptation() -> None:
 def test_pickle_round_trip_continues_identically(dumps_loads, steps_before: int) -> None:
     rng = np.random.default_rng(0)
     inputs = [(float(rng.exponential()), rng.normal(size=3)) for _ in range(steps_before + 4)]
-    controller = AdaMa(l=0.02, m="auto", auto_m_updates=4, order=2)
+    controller = AdaMa(l=0.02, m="auto", auto_m_updates=4, order=2, actor_floor=0.3)
     controller.setup(3)
     for c, d in inputs[:steps_before]:
         controller.step(c, d)
@@ -329,6 +360,10 @@ def test_step_checks_its_inputs() -> None:
         ({"adapt_magnitude": False, "critic_lr": 1e-3}, "critic_lr and actor_lr_norm"),
         ({"adapt_magnitude": False, "critic_lr": 0.0, "actor_lr_norm": 1e-3}, "critic_lr must"),
         ({"critic_lr": 1e-3}, "adapt_magnitude=False"),
+        ({"actor_floor": -0.1}, "actor_floor"),
+        ({"actor_floor": 1.5}, "actor_floor"),
+        ({"actor_floor": "0.1"}, "actor_floor"),
+        ({"actor_floor": np.nan}, "actor_floor"),
     ],
 )
 def test_bad_hyperparameters_raise(kwargs: dict, name: str) -> None:

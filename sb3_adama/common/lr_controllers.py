@@ -266,6 +266,11 @@ class AdaMa(LRController):
         without ``m`` above (``m`` must then be left ``None``)
     :param scale_beta: the running means' decay of ``"tracking"`` and ``"relative"``, in (0, 1)
     :param rank_window: how many recent critic contributions ``"rank"`` ranks against, >= 2
+    :param actor_floor: a floor on each actor's share of ``||l_a||`` (beyond the paper), in [0, 1]: the rates used are
+        ``η unit((1 - f) u + f / sqrt(N))``, with ``u`` eq. (1)'s (or (3)'s) direction, so that every actor's share
+        ``l_a_i / ||l_a||`` is at least ``f / sqrt(N)`` (``f = 1``: the even split). ``u`` itself follows eq. (1)
+        unfloored from step to step (the floor does not compound). 0, the default, is the paper's eq. (1), under
+        which an actor whose contribution stays far below the others' gets a share near 0 and stops learning.
     """
 
     def __init__(
@@ -284,9 +289,18 @@ class AdaMa(LRController):
         balance: str = "eq2",
         scale_beta: float = 0.99,
         rank_window: int = 100,
+        actor_floor: float = 0.0,
     ) -> None:
         super().__init__()
         self.l = _positive_float("l", l)
+        if not _is_real_number(actor_floor) or not 0 <= actor_floor <= 1:
+            raise ValueError(
+                f"actor_floor must be in [0, 1] (each actor's share of ||l_a|| at least actor_floor / sqrt(N); 0: the "
+                f"paper's eq. (1)), got {actor_floor!r}."
+            )
+        self.actor_floor = float(actor_floor)
+        # With a floor: eq. (1)'s own rates, unfloored, which the next step averages from (None: the rates used).
+        self._direction_rates: np.ndarray | None = None
         if balance not in BALANCES:
             raise ValueError(f"balance must be one of {BALANCES}, got {balance!r}.")
         if balance != "eq2" and m is not None:
@@ -381,6 +395,7 @@ class AdaMa(LRController):
             self.critic_lr = self.fixed_critic_lr
             actor_lr_norm = self.fixed_actor_lr_norm
         self.actor_lrs = np.full(self.n_agents, actor_lr_norm / math.sqrt(self.n_agents))
+        self._direction_rates = None
 
     def _update(self, critic_contribution: float | None, actor_contributions: np.ndarray | None) -> None:
         if self.choosing_m:
@@ -403,7 +418,7 @@ class AdaMa(LRController):
             self.actor_lrs = np.full(self.n_agents, eta / math.sqrt(self.n_agents))
             return
 
-        actor_lrs = self.actor_lrs
+        actor_lrs = self.actor_lrs if self._direction_rates is None else self._direction_rates
         d_direction = _unit(actor_contributions)
         if d_direction is not None:
             # eq. (1) / (3), first line: l_a <- α l_a + (1 - α) η d / ||d||
@@ -414,12 +429,19 @@ class AdaMa(LRController):
             lr_direction = np.full(self.n_agents, 1 / math.sqrt(self.n_agents))
         # eq. (1) / (3), second line: l_a <- l_a η / ||l_a||
         self.actor_lrs = eta * lr_direction
+        if self.actor_floor > 0:
+            # The rates used: the direction mixed with the even split, every share at least f / sqrt(N) (a convex
+            # combination of unit vectors has a norm of at most 1); eq. (1) goes on from its own rates.
+            self._direction_rates = self.actor_lrs
+            even = np.full(self.n_agents, 1 / math.sqrt(self.n_agents))
+            self.actor_lrs = eta * _unit((1 - self.actor_floor) * lr_direction + self.actor_floor * even)
 
     def _migrate(self) -> None:
         # Saved before the balances without m existed: the paper's eq. (2).
         defaults = {
             "balance": "eq2", "scale_beta": 0.99, "rank_window": 100, "critic_share": None, "_critic_mean": 0.0,
             "_critic_weight": 0.0, "_actor_mean": 0.0, "_actor_weight": 0.0, "_recent_critic": np.zeros(0),
+            "actor_floor": 0.0, "_direction_rates": None,
         }  # fmt: skip
         for key, value in defaults.items():
             self.__dict__.setdefault(key, value)
@@ -485,6 +507,8 @@ class AdaMa(LRController):
             text += f"order={self.order!r}"
         if not self.adapt_direction:
             text += ", adapt_direction=False"
+        if self.actor_floor > 0:
+            text += f", actor_floor={self.actor_floor!r}"
         if not self.adapt_magnitude:
             text += (
                 f", adapt_magnitude=False, critic_lr={self.fixed_critic_lr!r}, "
