@@ -82,3 +82,14 @@ def test_the_ant_state_actors_stage_builds_actors_that_read_the_global_state(tmp
     model = MADDPG("MlpPolicy", env, policy_kwargs=policy_kwargs, buffer_size=1000)
     assert all(actor.mu[0].in_features == state[1] - state[0] for actor in model.actors)
     env.close()
+
+
+def test_the_mujoco_floor_stage_plans_dops_three_halfcheetah_seeds_with_a_floor(tmp_path):
+    assert planned("mujoco_floor", tmp_path) == [
+        f"dop/sb3_adama-HalfCheetah-2x3-v0/adama_adam/seed_{seed}" for seed in (1, 0, 2)
+    ]
+    command = subprocess.run(
+        ["bash", "-c", f'PY="echo" STUDY_OUT={tmp_path} FLOOR_SEEDS=1 bash {SCRIPT} mujoco_floor'],
+        cwd=ROOT, capture_output=True, text=True, timeout=60,
+    ).stdout  # fmt: skip
+    assert "--controller l=0.002 actor_floor=0.5" in command

@@ -15,6 +15,7 @@
 #   bash docs/results/run_study.sh spread      # mpe2 simple spread (N=3, 25 steps), 400k frames, 5 seeds
 #   bash docs/results/run_study.sh mujoco      # HalfCheetah 2x3 and Ant 4x2: MADDPG and DOP x AdaMa, SGD, RMSprop
 #   bash docs/results/run_study.sh mujoco_learn  # the learning configs (zoo_configs/*_mujoco.yml), 3e5 steps, 3 seeds
+#   bash docs/results/run_study.sh mujoco_floor  # DOP's default in HalfCheetah with a floor on each actor's share
 #   bash docs/results/run_study.sh ant_state_actors  # a diagnostic: the 4x2 Ant default with actors that read the state
 #   bash docs/results/run_study.sh mujoco_long  # one seed of the default on to 1e6 steps per robot
 #   bash docs/results/run_study.sh fig9        # Figure 9 at the learning configs' setting, 1e5 steps, 2 seeds
@@ -128,6 +129,18 @@ mujoco_learn)
             --methods adam_fixed
         $PY -m sb3_adama.experiments run --algo dop --conf-file zoo_configs/dop_mujoco.yml "${common[@]}" \
             --methods adama_adam --controller l=0.002
+    done
+    ;;
+mujoco_floor)
+    # Issue 16: DOP with the default controller starved one leg's actor in two of its three HalfCheetah seeds
+    # (eq. (1) gave it a share of ||l_a|| near 0 from about 3e4 steps on; docs/results/directions.py). The same runs,
+    # seeds and settings as mujoco_learn's, with AdaMa(actor_floor=0.5): every actor at least half its even share.
+    # Seed 1 (the hind leg starved, 627.6 at 3e5) first, then seed 0 (the front leg, 2,707.9), then seed 2.
+    for seed in ${FLOOR_SEEDS:-1 0 2}; do
+        $PY -m sb3_adama.experiments run --algo dop --conf-file zoo_configs/dop_mujoco.yml \
+            --env sb3_adama/HalfCheetah-2x3-v0 --seeds 1 --first-seed "$seed" --eval-freq 10000 --eval-episodes 10 \
+            --checkpoint-freq 50000 --output "$OUT/mujoco_floor" --no-save-model --no-progress-bar --workers 1 \
+            --methods adama_adam --controller l=0.002 actor_floor=0.5
     done
     ;;
 ant_state_actors)
