@@ -657,3 +657,27 @@ def test_an_env_of_other_action_bounds_and_a_new_env_without_a_reset_say_what_to
     resumed._last_obs = model._last_obs  # as a model saved mid-training has it
     with pytest.raises(RuntimeError, match=r"needs reset: .*env the model was trained with \(model.get_env\(\)\)"):
         resumed.learn(10, reset_num_timesteps=False)
+
+
+@pytest.mark.parametrize("algo", [MADDPG, DOP])
+def test_agents_whose_names_sb3s_table_would_cut_alike_log_their_rates_without_failing(algo, tmp_path):
+    # SB3's stdout table cuts keys to 36 characters and refuses two that cut alike: per-agent rates go to the other
+    # outputs (here csv) only, with or without LearningRateLogger.
+    from stable_baselines3.common.logger import configure
+    from toy_envs import ToyTeamEnv
+
+    from sb3_adama import JointActionWrapper, LearningRateLogger
+
+    class LongNames(ToyTeamEnv):
+        def __init__(self):
+            super().__init__()
+            self.possible_agents = ["walker_robot_left_leg_0", "walker_robot_left_leg_1"]
+
+    model = algo("MlpPolicy", JointActionWrapper(LongNames(), append_state=algo is DOP), seed=0, **FAST)
+    model.set_logger(configure(str(tmp_path), ["stdout", "csv"]))
+    model.learn(300, callback=LearningRateLogger(), log_interval=1)
+    header = (tmp_path / "progress.csv").read_text().splitlines()[0].split(",")
+    for agent in ("walker_robot_left_leg_0", "walker_robot_left_leg_1"):
+        assert {f"train/learning_rate/actor/{agent}", f"lr/actor/{agent}", f"lr/actor_direction/{agent}"} <= set(
+            header
+        )

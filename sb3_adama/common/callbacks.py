@@ -6,6 +6,16 @@ import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.logger import TensorBoardOutputFormat
 
+# Keys that end in an agent's name. SB3's stdout (and log file) table cuts keys to 36 characters and refuses two
+# that cut to the same text (agents "walker_robot_0" and "walker_robot_1"): those keys go to the other outputs only.
+PER_AGENT_PREFIXES = ("lr/actor/", "lr/actor_direction/", "adama/actor_contribution/", "train/learning_rate/actor/")
+HUMAN_FORMATS = ("stdout", "log")
+
+
+def excluded_formats(key: str, *others: str) -> tuple[str, ...]:
+    """The outputs ``key`` is left out of: ``others``, and SB3's stdout table when the key names an agent."""
+    return (*others, *HUMAN_FORMATS) if key.startswith(PER_AGENT_PREFIXES) else others
+
 
 class LearningRateLogger(BaseCallback):
     """
@@ -22,8 +32,8 @@ class LearningRateLogger(BaseCallback):
     ``policy_delay``-th with TD3's delay), also when one ``train()`` call makes several gradient steps (several env
     copies, ``gradient_steps > 1``): with a tensorboard log, each ``log_freq``-th of them is written, the steps of
     one ``train()`` call spread evenly over the env steps collected before it (x-axis: env steps). Other algorithms'
-    rates are read after each ``train()`` call. The other outputs (stdout, csv) get the latest values at SB3's usual
-    dumps.
+    rates are read after each ``train()`` call. The other outputs (csv, json; stdout without the keys that name an
+    agent, which SB3's table could cut alike) get the latest values at SB3's usual dumps.
 
     :param log_freq: log every this many gradient steps
     :param verbose: verbosity level
@@ -82,7 +92,7 @@ class LearningRateLogger(BaseCallback):
             for key, value in values.items():
                 if not np.isfinite(value):
                     continue
-                self.logger.record(key, value, exclude="tensorboard")
+                self.logger.record(key, value, exclude=excluded_formats(key, "tensorboard"))
                 if self._tensorboard is not None:
                     self._tensorboard.writer.add_scalar(key, value, step)
         self._last_logged_timesteps = stop

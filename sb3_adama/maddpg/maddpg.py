@@ -22,7 +22,7 @@ from stable_baselines3.common.utils import polyak_update
 from stable_baselines3.common.vec_env import VecEnv, VecTransposeImage
 from torch.nn import functional as F
 
-from sb3_adama.common.callbacks import controller_values
+from sb3_adama.common.callbacks import controller_values, excluded_formats
 from sb3_adama.common.lr_controllers import (
     LRController,
     check_order_and_direction,
@@ -1035,7 +1035,8 @@ class MADDPG(OffPolicyAlgorithm):
         self.logger.record("train/learning_rate/critic", rates["lr/critic"])
         self.logger.record("train/learning_rate/actor_norm", rates["lr/actor_norm"])
         for agent in self.policy.agent_layout["agents"]:
-            self.logger.record(f"train/learning_rate/actor/{agent}", rates[f"lr/actor/{agent}"])
+            key = f"train/learning_rate/actor/{agent}"
+            self.logger.record(key, rates[f"lr/actor/{agent}"], exclude=excluded_formats(key))
 
     def _td_target(
         self, next_obs: th.Tensor, rewards: th.Tensor, dones: th.Tensor, discounts: th.Tensor | float
