@@ -394,12 +394,22 @@ def _matches(arg: str, option: tuple[str, str, str]) -> bool:
     return name == short or (name.startswith(shortest) and long.startswith(name))
 
 
+def _attached_value(arg: str, option: tuple[str, str, str]) -> str | None:
+    """The value written onto a one-letter option (``-n0``, ``-n-5``), as argparse reads it; else None."""
+    short = option[0]
+    if len(short) == 2 and short[1] != "-" and arg.startswith(short) and len(arg) > 2 and arg[2] != "=":
+        return arg[2:]
+    return None
+
+
 def _without_option(args: list[str], option: tuple[str, str, str]) -> list[str]:
     """``args`` without ``option`` (of one value, in any of its forms)."""
     out, skip = [], False
     for arg in args:
         if skip:
             skip = False
+        elif _attached_value(arg, option) is not None:
+            pass
         elif _matches(arg, option):
             skip = "=" not in arg
         else:
@@ -412,8 +422,11 @@ def _option_values(args: list[str], option: tuple[str, str, str]) -> list[str]:
     values, taking = [], False
     for arg in args:
         if arg.startswith("-") and not arg.lstrip("-")[:1].isdigit():
-            taking = _matches(arg, option)
-            if taking and "=" in arg:
+            attached = _attached_value(arg, option)
+            taking = attached is None and _matches(arg, option)
+            if attached is not None:
+                values.append(attached)
+            elif taking and "=" in arg:
                 values.append(arg.split("=", 1)[1])
         elif taking:
             values.append(arg)

@@ -299,7 +299,9 @@ def test_ctrl_c_stops_the_grid_in_one_line_without_a_traceback(tmp_path):
         # everywhere else, but CPython then ends the process by SIGINT, returncode -2, which a shell shows as 130.)
         deadline = time.monotonic() + 120
         while not any(tmp_path.rglob("progress.json")):
-            assert process.poll() is None and time.monotonic() < deadline, process.communicate()
+            assert process.poll() is None and time.monotonic() < deadline, (
+                process.stderr.read() if process.poll() is not None else "no evaluation within 120 s"
+            )
             time.sleep(0.1)
         process.send_signal(signal.SIGINT)
         _, err = process.communicate(timeout=120)

@@ -364,6 +364,7 @@ def test_step_checks_its_inputs() -> None:
         ({"actor_floor": 1.5}, "actor_floor"),
         ({"actor_floor": "0.1"}, "actor_floor"),
         ({"actor_floor": np.nan}, "actor_floor"),
+        ({"actor_floor": 0.5, "adapt_direction": False}, "actor_floor"),
     ],
 )
 def test_bad_hyperparameters_raise(kwargs: dict, name: str) -> None:

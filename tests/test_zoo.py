@@ -303,7 +303,7 @@ def test_an_env_named_by_its_module_trains_and_is_replayed_by_enjoy(tmp_path):
 
 
 def test_train_refuses_a_budget_below_one_step_and_a_mistyped_key_before_rl_zoo_runs(tmp_path, capsys):
-    for budget in (["-n", "0"], ["-n", "-5"], ["--n-timesteps=0"]):
+    for budget in (["-n", "0"], ["-n", "-5"], ["--n-timesteps=0"], ["-n0"], ["-n-5"], ["-n=0"], ["--n-ti", "0"]):
         # rl-zoo reads n <= 0 as "not given" and trained the entry's whole budget.
         assert main(["train", "--algo", "maddpg", "--env", "gt", "-f", str(tmp_path), *budget]) == 2
         assert "the budget must be at least 1 env step" in capsys.readouterr().err

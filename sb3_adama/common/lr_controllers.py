@@ -343,6 +343,11 @@ class AdaMa(LRController):
                 "AdaMa with adapt_direction=False and adapt_magnitude=False adapts nothing: use "
                 "FixedLR(critic_lr, actor_lr_norm) (alias 'fixed') for fixed learning rates."
             )
+        if self.actor_floor > 0 and not adapt_direction:
+            raise ValueError(
+                "actor_floor is a floor on eq. (1)'s direction; with adapt_direction=False every actor has the even "
+                "share already: leave actor_floor at 0."
+            )
         if adapt_magnitude:
             if critic_lr is not None or actor_lr_norm is not None:
                 raise ValueError(
@@ -418,7 +423,8 @@ class AdaMa(LRController):
             self.actor_lrs = np.full(self.n_agents, eta / math.sqrt(self.n_agents))
             return
 
-        actor_lrs = self.actor_lrs if self._direction_rates is None else self._direction_rates
+        floored = self.actor_floor > 0 and self._direction_rates is not None
+        actor_lrs = self._direction_rates if floored else self.actor_lrs
         d_direction = _unit(actor_contributions)
         if d_direction is not None:
             # eq. (1) / (3), first line: l_a <- α l_a + (1 - α) η d / ||d||
