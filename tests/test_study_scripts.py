@@ -396,3 +396,10 @@ def test_the_directions_table_gives_each_agents_share_and_how_often_it_was_starv
     out = capsys.readouterr().out
     assert "| DOP | HalfCheetah-2x3-v0 | adama_adam | 0 | 1,000.0 | agent_0 1.000 (0), agent_1 0.050 (75) |" in out
     assert "| DOP | HalfCheetah-2x3-v0 | adama_adam | 1 | 2,000.0 | agent_0 0.600 (0), agent_1 0.800 (0) |" in out
+    (tmp_path / "dop" / "sb3_adama-HalfCheetah-2x3-v0" / "adama_adam" / "seed_1" / "done.json").unlink()  # training
+    directions.main()
+    assert "| 1 |" not in capsys.readouterr().out
+    sys.argv.append("--running")
+    directions.main()
+    out = capsys.readouterr().out
+    assert "| DOP | HalfCheetah-2x3-v0 | adama_adam | 1 | – | agent_0 0.600 (0), agent_1 0.800 (0) |" in out

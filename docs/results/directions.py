@@ -2,7 +2,8 @@
 How AdaMa split the actors' rate among the agents, run by run: each agent's share of ||l_a|| (the logged
 lr/actor_direction/<agent>, l_a_i / ||l_a||; 1/sqrt(N) each when the split is even) averaged over the last 80% of
 the logged updates, and the share of those updates in which the agent's part was below ``--starved`` (0.05: that
-actor barely learns), beside the run's final return. One row per finished run, as seeds can split differently.
+actor barely learns), beside the run's final return. One row per finished run (``--running``: and per run still
+training, so far), as seeds can split differently.
 Reads the runs' tensorboard logs, or where they are gone the binned scalars docs/results/scalar_digest.py kept
 (the run's scalars.csv):
 
@@ -42,16 +43,17 @@ def main() -> None:
     parser.add_argument(
         "--starved", type=float, default=0.05, help="a share below this counts as starved (default: %(default)s)"
     )
+    parser.add_argument("--running", action="store_true", help="also the runs still training (their steps so far)")
     args = parser.parse_args()
     methods = args.methods.split(",")
     rows = []
     for run_dir, settings in run_folders(args.input):
         done = run_dir / "done.json"
-        if settings["method"] not in methods or not done.is_file():
+        if settings["method"] not in methods or not (done.is_file() or args.running):
             continue
         directions = run_directions(run_dir, args.starved)
         if directions is not None:
-            final = json.loads(done.read_text()).get("final_mean_return")
+            final = json.loads(done.read_text()).get("final_mean_return") if done.is_file() else None
             rows.append((settings.get("algo", "maddpg"), settings["env"], settings["method"], settings["seed"], final,
                          directions))  # fmt: skip
     print(f"| algo | env | method | seed | final return | share of ‖l_a‖ by agent (in brackets: % of updates below "
