@@ -18,6 +18,7 @@ from sb3_adama.common.utils import (
 )
 from sb3_adama.envs.registry import make_env
 from sb3_adama.experiments.config import evaluate_kwargs_string
+from sb3_adama.experiments.processes import SIGTERM_MESSAGE, sigterm_as_interrupt
 
 # Evaluation episodes are reset from this seed on, whatever the training seed (as the experiment runner's).
 EVAL_SEED = 10_000
@@ -221,10 +222,12 @@ def main(argv: list[str] | None = None) -> int:
     from sb3_adama.common.callbacks import LearningRateLogger
 
     try:
-        model.learn(args.timesteps, callback=LearningRateLogger(), progress_bar=not args.no_progress_bar)
-    except KeyboardInterrupt:
+        with sigterm_as_interrupt():  # `kill <pid>` stops the run as Ctrl-C does
+            model.learn(args.timesteps, callback=LearningRateLogger(), progress_bar=not args.no_progress_bar)
+    except KeyboardInterrupt as stop:
         # The run so far becomes a run folder of its own (its model, config and logs), and OUTPUT holds again what
         # it held before: nothing saved is lost, the old run's or this one's.
+        by_sigterm = str(stop) == SIGTERM_MESSAGE
         model.logger.close()  # its tensorboard file flushed before the logs move
         aside = _free_folder(output / INTERRUPTED)
         aside.mkdir()
@@ -236,13 +239,14 @@ def main(argv: list[str] | None = None) -> int:
             (output / "tb").rename(aside / "tb")
         restored = _restore_replaced(output, force=True)
         print(
-            f"\nInterrupted at {model.num_timesteps:,} of {args.timesteps:,} env steps: the run so far (its model, "
+            f"\nInterrupted{' (SIGTERM)' if by_sigterm else ''} at {model.num_timesteps:,} of {args.timesteps:,} env "
+            "steps: the run so far (its model, "
             f"config.json and tensorboard logs) is in {aside}"
             + (f"; the run it was replacing is back in {output}" if restored else "")
             + ".",
             file=sys.stderr,
         )
-        return 130
+        return 143 if by_sigterm else 130  # a shell's codes for a process ended by SIGTERM / SIGINT
     except BaseException:
         if _restore_replaced(output, force=True):
             print(f"Training failed: the run it was replacing is back in {output}.", file=sys.stderr)

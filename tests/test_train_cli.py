@@ -2,8 +2,10 @@
 
 import json
 import re
+import signal
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -181,6 +183,38 @@ def test_a_second_run_into_the_same_output_keeps_the_first_model_unless_told_to_
     with pytest.raises(SystemExit):
         _train(out)  # refused: the model is back in OUTPUT
     assert {name: (out / name).read_bytes() for name in ("model.zip", "config.json")} == saved
+
+
+@pytest.mark.slow
+def test_kill_stops_an_overwriting_run_as_ctrl_c_does_and_loses_nothing(tmp_path):
+    # `kill <pid>` (SIGTERM) left OUTPUT without a model: the old run put aside in .replaced/, the new one not saved.
+    out = tmp_path / "run"
+    assert _train(out) == 0
+    saved = {name: (out / name).read_bytes() for name in ("model.zip", "config.json")}
+    old_logs = {path.name for path in (out / "tb").rglob("events.out.tfevents.*")}
+    command = [
+        sys.executable, "-m", "sb3_adama.train", "--timesteps", "1000000", "--output", str(out), "--overwrite",
+        "--eval-episodes", "0", "--no-progress-bar", "--hyperparams", "learning_starts=50", "batch_size=16",
+    ]
+    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        # Killed once it is training (gradient steps taken and logged), not while it starts up.
+        deadline = time.monotonic() + 120
+        logs = (out / "tb").rglob
+        while not any(path.name not in old_logs and path.stat().st_size > 500 for path in logs("events.out.*")):
+            assert process.poll() is None and time.monotonic() < deadline, process.communicate()
+            time.sleep(0.2)
+        process.send_signal(signal.SIGTERM)
+        _, err = process.communicate(timeout=120)
+    finally:
+        process.kill()
+    assert process.returncode == 143, err
+    assert "Interrupted (SIGTERM) at" in err and "the run it was replacing is back" in err and "Traceback" not in err
+    assert {name: (out / name).read_bytes() for name in ("model.zip", "config.json")} == saved
+    assert not (out / ".replaced").exists()
+    so_far = MADDPG.load(out / "interrupted" / "model.zip")
+    assert 50 < so_far.num_timesteps < 1_000_000 and so_far._n_updates > 0
+    assert json.loads((out / "interrupted" / "config.json").read_text())["interrupted_at"] == so_far.num_timesteps
 
 
 @pytest.mark.parametrize(

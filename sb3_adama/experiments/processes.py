@@ -38,6 +38,10 @@ def available_cores() -> int:
     return cores
 
 
+# The message of the KeyboardInterrupt that SIGTERM raises within :func:`sigterm_as_interrupt`.
+SIGTERM_MESSAGE = f"stopped by signal {int(signal.SIGTERM)}"
+
+
 @contextlib.contextmanager
 def sigterm_as_interrupt() -> Iterator[None]:
     """Within the block, SIGTERM raises ``KeyboardInterrupt`` in the main thread (elsewhere this does nothing)."""
@@ -46,7 +50,7 @@ def sigterm_as_interrupt() -> Iterator[None]:
         return
 
     def interrupt(signum: int, frame: object) -> None:
-        raise KeyboardInterrupt(f"stopped by signal {signum}")
+        raise KeyboardInterrupt(SIGTERM_MESSAGE)
 
     previous = signal.signal(signal.SIGTERM, interrupt)
     try:
