@@ -16,6 +16,7 @@ from sb3_adama.envs.mpe import SCENARIOS
 from sb3_adama.envs.mpe.going_together_v0 import GoingTogetherEnv
 from sb3_adama.envs.registry import (
     UnknownEnvError,
+    _import_failure,
     env_kind,
     make_env,
     make_joint_env,
@@ -255,6 +256,37 @@ def test_an_aec_env_is_refused_with_what_to_do():
 
     with pytest.raises(ValueError, match=r"AEC env.*parallel_env\(\.\.\.\).*aec_to_parallel"):
         MADDPG("MlpPolicy", parallel_to_aec(ToyTeamEnv()))
+
+
+def test_a_turn_based_pettingzoo_env_is_refused_as_such_not_as_unknown():
+    # Both forms of tic-tac-toe were "Unknown env ...: it is neither ... a PettingZoo registry id", which it is.
+    names = ["pettingzoo.classic.tictactoe_v3"] + (["classic/tictactoe-v3", "classic/tictactoe"] * HAS_REGISTRY)
+    for name in names:
+        with pytest.raises(UnknownEnvError, match=r"is a PettingZoo AEC env \(agents take turns\) with no parallel"):
+            resolve_env_id(name)
+
+
+def test_an_env_whose_imports_fail_says_what_to_install(tmp_path, monkeypatch):
+    package = tmp_path / "my_team_envs"
+    package.mkdir()
+    (package / "__init__.py").write_text("")
+    (package / "needs_more_v0.py").write_text("import a_package_not_installed_here\n\ndef parallel_env(): ...\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    missing = "needs 'a_package_not_installed_here', which is not installed: install a_package_not_installed_here"
+    with pytest.raises(UnknownEnvError, match=missing):
+        resolve_env_id("my_team_envs.needs_more_v0")
+    # PettingZoo's own envs name their dependencies as extras (Box2D for sisl, pymunk for butterfly).
+    error = ModuleNotFoundError("No module named 'pymunk'", name="pymunk")
+    assert "pip install 'pettingzoo[butterfly]'" in _import_failure("pettingzoo.butterfly.pistonball_v6", error)
+    if HAS_REGISTRY:
+        # A registry id whose entry point does not import was PettingZoo's FailedToImport with a traceback.
+        pettingzoo.register("parallel", "my_team_envs/needs_more-v0", "my_team_envs.needs_more_v0:parallel_env")
+        monkeypatch.setitem(pettingzoo.parallel_registry, "my_team_envs/needs_more-v0",
+                            pettingzoo.parallel_registry.pop("my_team_envs/needs_more-v0"))
+        assert resolve_env_id("my_team_envs/needs_more-v0") == "my_team_envs/needs_more-v0"
+        registry_says = "is in PettingZoo's registry, but the env module 'my_team_envs.needs_more_v0' "
+        with pytest.raises(UnknownEnvError, match=registry_says + missing):
+            make_env("my_team_envs/needs_more-v0", 1, 0, {})
 
 
 def test_a_parallel_env_that_does_not_subclass_parallelenv_is_wrapped_like_one():

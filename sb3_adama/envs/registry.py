@@ -102,12 +102,48 @@ def _module_with_parallel_env(path: str) -> Any | None:
     try:
         module = importlib.import_module(path)
     except ImportError as error:
-        # The module is there but its own imports fail (often a version mismatch between packages): say so.
-        raise UnknownEnvError(
-            f"The env module {path!r} exists but cannot be imported: {error}. Check that its package is compatible "
-            "with the installed PettingZoo (the versions scripts/setup_env.sh installs are tested together)."
-        ) from error
-    return module if callable(getattr(module, "parallel_env", None)) else None
+        raise UnknownEnvError("The env is there, but " + _import_failure(path, error)) from error
+    if callable(getattr(module, "parallel_env", None)):
+        return module
+    if "." in path and callable(getattr(module, "env", None)):
+        raise UnknownEnvError(aec_only_message(path))
+    return None
+
+
+def _import_failure(path: str, error: ImportError) -> str:
+    """Why the env module ``path`` exists but does not import, and what to do."""
+    missing = error.name if isinstance(error, ModuleNotFoundError) and error.name else None
+    if missing is not None and missing.split(".")[0] != path.split(".")[0]:
+        # A package it needs is not installed; PettingZoo's own envs name theirs as extras (pettingzoo[sisl]).
+        family = path.split(".")[1] if path.startswith("pettingzoo.") and path.count(".") >= 2 else None
+        install = f"pip install 'pettingzoo[{family}]'" if family else f"install {missing.split('.')[0]}"
+        return f"the env module {path!r} needs {missing!r}, which is not installed: {install}."
+    # The module is there but its own imports fail (often a version mismatch between packages): say so.
+    return (
+        f"the env module {path!r} cannot be imported: {error}. Check that its package is compatible "
+        "with the installed PettingZoo (the versions scripts/setup_env.sh installs are tested together)."
+    )
+
+
+def aec_only_message(name: str) -> str:
+    """The error for a PettingZoo env that exists only in the turn-based (AEC) API."""
+    return (
+        f"{name!r} is a PettingZoo AEC env (agents take turns) with no parallel form: MADDPG and DOP train agents "
+        "that act at the same time, through PettingZoo's parallel API (parallel_env). Give an env that has one "
+        "(mpe/simple_spread-v4, sisl/multiwalker-v10, or a module with parallel_env)."
+    )
+
+
+def _aec_registry_id(name: str) -> str | None:
+    """``name`` as an id of PettingZoo's AEC registry (which the parallel one lacks), or None."""
+    if _pettingzoo_registry() is None or "/" not in name:
+        return None
+    import pettingzoo
+
+    try:
+        return pettingzoo.spec("aec", name).id
+    except Exception:  # PettingZoo's NameNotFound, VersionNotFound, NamespaceNotFound; a malformed id
+        return None
 
 
 def _defines_parallel_env(path: str) -> bool:
@@ -175,6 +211,9 @@ def resolve_env_id(name: str) -> str:
             return found
     if _namespace_module(name) is not None or _module_with_parallel_env(name) is not None:
         return name
+    aec = _aec_registry_id(name)
+    if aec is not None:
+        raise UnknownEnvError(aec_only_message(aec))
     raise UnknownEnvError(unknown_env_message(name))
 
 
@@ -204,7 +243,21 @@ def parallel_env_creator(env_id: str) -> Callable[..., Any]:
         import pettingzoo
 
         def make(**kwargs: Any) -> Any:
-            return pettingzoo.make("parallel", registered, **kwargs)
+            from pettingzoo.env_registry.exceptions import FailedToImport
+
+            try:
+                return pettingzoo.make("parallel", registered, **kwargs)
+            except FailedToImport as error:  # its entry point's imports fail: often an optional dependency missing
+                cause = error.__cause__
+                entry_point = getattr(pettingzoo.spec("parallel", registered), "entry_point", None)
+                if isinstance(cause, ImportError) and isinstance(entry_point, str):
+                    raise UnknownEnvError(
+                        f"The env {registered!r} is in PettingZoo's registry, but "
+                        + _import_failure(entry_point.split(":")[0], cause)
+                    ) from error
+                raise UnknownEnvError(
+                    f"The env {registered!r} is in PettingZoo's registry but cannot be made: {error}"
+                ) from error
 
         return make
     module = _module_with_parallel_env(_namespace_module(env_id) or env_id)
