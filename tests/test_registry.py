@@ -140,6 +140,24 @@ def test_the_experiment_runner_takes_a_registry_id(tmp_path):
     assert env_id.replace("/", "-") in str(done)
 
 
+def test_the_entry_a_missing_config_entry_suggests_runs_as_given(tmp_path, capsys):
+    # For mpe2 envs the suggested entry left out continuous_actions, and the run it led to was refused next.
+    for env_id in (spread_registry_id(), "Pendulum-v1"):
+        run = ["run", "--env", env_id, "--methods", "fixed", "--seeds", "1", "--dry-run", "--output", str(tmp_path)]
+        with pytest.raises(SystemExit):
+            experiments_main(run)
+        message = capsys.readouterr().err
+        entry = yaml.safe_load(message.split("a config of your own (", 1)[1].split(" for the defaults)")[0])
+        assert list(entry) == [env_id]
+        assert ("continuous_actions" in str(entry)) == (env_id != "Pendulum-v1")
+        conf = tmp_path / "conf.yml"
+        conf.write_text(yaml.safe_dump(entry))
+        assert experiments_main([*run, "--conf-file", str(conf)]) == 0
+        without_config = message.split("train it without a config: ")[1].strip()
+        assert without_config.startswith("python -m sb3_adama.train --env " + env_id)
+        assert ("--env-kwargs continuous_actions=True" in without_config) == (env_id != "Pendulum-v1")
+
+
 def test_the_zoo_launcher_takes_a_registry_id(tmp_path):
     env_id = spread_registry_id()
     conf = tmp_path / "conf.yml"

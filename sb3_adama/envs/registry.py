@@ -266,6 +266,26 @@ def parallel_env_creator(env_id: str) -> Callable[..., Any]:
     return module.parallel_env
 
 
+def made_with_discrete_actions(env_id: str) -> bool:
+    """
+    Whether the PettingZoo env ``env_id``, made with its default arguments, acts in discrete actions though it
+    offers continuous ones (``continuous_actions=False``, mpe2's default); False for any other env or one that
+    cannot be made.
+    """
+    if env_kind(env_id) not in ("pettingzoo", "module"):
+        return False
+    try:
+        parallel_env = parallel_env_creator(env_id)()
+    except Exception:  # noqa: BLE001  (only a hint depends on it)
+        return False
+    try:
+        return getattr(getattr(parallel_env, "unwrapped", parallel_env), "continuous_actions", None) is False
+    finally:
+        close = getattr(parallel_env, "close", None)
+        if callable(close):
+            close()
+
+
 def make_joint_env(env_id: str, **kwargs: Any) -> gym.Env:
     """
     One joint-action Gymnasium env for any name (see :func:`resolve_env_id`).

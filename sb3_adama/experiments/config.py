@@ -108,10 +108,16 @@ def entry_key(entries: dict[Any, Any], env_id: str, conf_file: str | pathlib.Pat
 
 def no_entry_error(conf_file: str | pathlib.Path, env_id: str, entries: dict[Any, Any]) -> ValueError:
     """The error for a config without ``env_id``'s entry, with the entries it has."""
+    from sb3_adama.envs.registry import made_with_discrete_actions
+
+    # An mpe2 env is discrete unless asked: the entry suggested asks, as a user would have to next.
+    continuous = made_with_discrete_actions(env_id)
+    entry = "n_timesteps: 100000, policy: MlpPolicy" + (", env_kwargs: {continuous_actions: true}" * continuous)
+    train = f"--env {env_id}" + (" --env-kwargs continuous_actions=True" * continuous)
     return ValueError(
         f"{conf_file} has no entry for {env_id!r}; its entries are {sorted(map(str, entries))}. Give the env an "
-        f"entry in a config of your own ({env_id!r}: {{n_timesteps: 100000, policy: MlpPolicy}} for the "
-        "defaults) and pass it with --conf-file, or train it without a config: python -m sb3_adama.train --env ..."
+        f"entry in a config of your own ({env_id!r}: {{{entry}}} for the defaults) and pass it with --conf-file, "
+        f"or train it without a config: python -m sb3_adama.train {train}"
     )
 
 

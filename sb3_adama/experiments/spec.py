@@ -287,9 +287,11 @@ def plan_runs(
 
 
 def _count_agents(env_id: str, env_kwargs: dict[str, Any]) -> int:
-    """The env's number of agents (one copy built and closed)."""
+    """The env's number of agents (one copy built and closed): one for a Gymnasium env without a layout, as MADDPG."""
     env = make_env(env_id, 1, None, dict(env_kwargs))
     try:
         return len(env.get_attr("agent_layout")[0]["agents"])
+    except AttributeError:  # a single-agent Gymnasium env (Pendulum-v1): MADDPG trains it as one agent
+        return 1
     finally:
         env.close()
