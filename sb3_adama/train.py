@@ -80,22 +80,35 @@ def report_against_random(model: Any, args: argparse.Namespace, env_kwargs: dict
     )
 
 
+# Student's t at 97.5% by degrees of freedom (a two-sided 95% interval); between two rows and beyond the last, the
+# row below's, so that the interval is never too narrow.
+T_975 = {1: 12.706, 2: 4.303, 3: 3.182, 4: 2.776, 5: 2.571, 6: 2.447, 7: 2.365, 8: 2.306, 9: 2.262, 10: 2.228,
+         12: 2.179, 15: 2.131, 20: 2.086, 30: 2.042, 60: 2.0, 120: 1.98}  # fmt: skip
+
+
+def t_975(degrees_of_freedom: int) -> float:
+    """Student's t quantile at 97.5% for ``degrees_of_freedom`` >= 1 (see ``T_975``)."""
+    return T_975[max(d for d in T_975 if d <= degrees_of_freedom)]
+
+
 def verdict(trained: np.ndarray, random: np.ndarray) -> str:
     """
     Whether the trained policy's returns are above random actions' on the same episodes: their paired differences'
-    mean against twice its standard error (about a 95% interval), so that a lucky few episodes are not a verdict.
+    mean outside its 95% interval (Student's t: 2.26 standard errors with 10 episodes, 12.7 with 2), so that a
+    lucky few episodes are not a verdict.
     """
     differences = trained - random
     if len(differences) < 2:
         return "one episode is too few to tell the policy from random (--eval-episodes 10, say)"
     stderr = differences.std(ddof=1) / np.sqrt(len(differences))
-    if differences.mean() > 2 * stderr:
+    bound = t_975(len(differences) - 1) * stderr
+    if differences.mean() > bound:
         return "the policy is above random"
-    if differences.mean() < -2 * stderr:
+    if differences.mean() < -bound:
         return "the policy is BELOW random"
     return (
-        f"the policy is NOT clearly above random (the difference {differences.mean():.2f} is within twice its "
-        f"standard error {stderr:.2f}; more episodes or more training would tell)"
+        f"the policy is NOT clearly above random (the difference {differences.mean():.2f} is within its 95% "
+        f"interval, ± {bound:.2f} over {len(differences)} episodes; more episodes or more training would tell)"
     )
 
 

@@ -14,7 +14,7 @@ from toy_envs import installed_simple_spread
 
 from sb3_adama import MADDPG
 from sb3_adama.envs.registry import resolve_env_id
-from sb3_adama.train import main, parse_key_values, verdict
+from sb3_adama.train import T_975, main, parse_key_values, t_975, verdict
 
 
 def test_train_writes_model_config_and_tensorboard_logs(tmp_path):
@@ -107,6 +107,19 @@ def test_the_verdict_needs_the_difference_to_stand_out_from_its_noise():
     lucky = random + np.array([30.0, -5.0, -5.0, -5.0, -5.0])
     assert lucky.mean() > random.mean() and "NOT clearly above random" in verdict(lucky, random)
     assert "too few" in verdict(random[:1] + 5.0, random[:1])
+    # Two episodes, the difference 3 standard errors from 0: "above" by twice the standard error, wrongly about
+    # 30% of the time with no difference at all; Student's t with one degree of freedom asks 12.7.
+    two = np.array([1.0, 3.0])
+    assert "NOT clearly above random" in verdict(two, 0 * two) and "± 12.71 over 2 episodes" in verdict(two, 0 * two)
+    assert verdict(np.array([10.0, 10.5]), np.zeros(2)) == "the policy is above random"
+
+
+def test_the_verdicts_t_quantiles_are_students():
+    stats = pytest.importorskip("scipy.stats")
+    for degrees in T_975:
+        assert t_975(degrees) == pytest.approx(stats.t.ppf(0.975, degrees), abs=2e-3)
+    for degrees in (11, 13, 25, 45, 100, 500):  # between rows: the row below's, never a narrower interval
+        assert stats.t.ppf(0.975, degrees) <= t_975(degrees) < stats.t.ppf(0.975, degrees) + 0.05
 
 
 def _train(out, *extra):
