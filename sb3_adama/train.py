@@ -176,6 +176,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         # Bad input (an unknown env, a bad argument) is reported before anything is written.
         hyperparams = parse_key_values(args.hyperparams)
+        _check_hyperparams(hyperparams, MADDPG)
         for key in ("policy_kwargs", "replay_buffer_kwargs"):  # "dict(net_arch=[64], activation_fn=nn.Tanh)"
             if isinstance(hyperparams.get(key), str):
                 hyperparams[key] = evaluate_kwargs_string(hyperparams[key], key)
@@ -270,6 +271,33 @@ def main(argv: list[str] | None = None) -> int:
     if args.eval_episodes > 0:
         print(report_against_random(model, args, env_kwargs))
     return 0
+
+
+# MADDPG's arguments that this command sets from its own options.
+OWN_OPTIONS = {
+    "env": "--env", "learning_rate": "--learning-rate", "lr_controller": "--lr-controller",
+    "lr_controller_kwargs": "--lr-controller-kwargs", "seed": "--seed", "device": "--device",
+    "tensorboard_log": "--output (the logs go to OUTPUT/tb)", "n_envs": "--n-envs", "n_timesteps": "--timesteps",
+}  # fmt: skip
+
+
+def _check_hyperparams(hyperparams: dict[str, Any], algorithm: type) -> None:
+    """A ``ValueError`` for a ``--hyperparams`` key that has its own option, or that ``algorithm`` does not take."""
+    import difflib
+    import inspect
+
+    for key in hyperparams:
+        if key in OWN_OPTIONS:
+            raise ValueError(f"--hyperparams {key}=...: set it with {OWN_OPTIONS[key]}, not --hyperparams.")
+    known = set(inspect.signature(algorithm.__init__).parameters) - {"self", "policy", *OWN_OPTIONS}
+    unknown = [key for key in hyperparams if key not in known]
+    if unknown:
+        hints = [f"{key} (did you mean {close[0]}?)" if (close := difflib.get_close_matches(key, known, 1)) else key
+                 for key in unknown]  # fmt: skip
+        raise ValueError(
+            f"--hyperparams {', '.join(hints)}: not an argument of {algorithm.__name__}, which takes "
+            f"{', '.join(sorted(known))}."
+        )
 
 
 # What a run writes in OUTPUT; an --overwrite run puts the old ones in REPLACED until it has saved its model. A run

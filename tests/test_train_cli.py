@@ -239,6 +239,8 @@ def test_kill_stops_an_overwriting_run_as_ctrl_c_does_and_loses_nothing(tmp_path
         (["--timesteps", "0"], "--timesteps"),
         (["--hyperparams", "gamma=abc"], "gamma must be"),
         (["--hyperparams", "batch_size=0"], "batch_size"),
+        (["--hyperparams", "gama=0.9"], "--hyperparams gama (did you mean gamma?): not an argument of MADDPG"),
+        (["--hyperparams", "learning_rate=0.5"], "set it with --learning-rate, not --hyperparams"),
         (["--device", "cuda9"], "--device 'cuda9' is not a torch device"),
         (["--env-kwargs", "continuous_actions=Tru"], "did you mean continuous_actions=True?"),
     ],
