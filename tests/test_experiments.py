@@ -180,7 +180,9 @@ def test_bad_input_names_the_fix(tmp_path, capsys):
         with pytest.raises(SystemExit):
             main(["run", "--env", "gt", "--methods", "fixed", "--timesteps", "300", option, "0",
                   "--output", str(tmp_path)])  # fmt: skip
-        assert "must be >= 1" in capsys.readouterr().err
+        err = capsys.readouterr().err
+        # Only the wrong one is named (--timesteps 0 said "got 0, 1 and 10", the 1 an --eval-freq never given).
+        assert f"error: {option} 0: each of --timesteps, --eval-freq, --eval-episodes must be >= 1." in err
     with pytest.raises(SystemExit):
         main(["run", "--env", "gt", "--methods", "fixed", "--timesteps", "300", "--workers", "0", "--output",
               str(tmp_path)])  # fmt: skip

@@ -94,7 +94,18 @@ def test_cli_prints_both_tables_and_names_the_fix_for_a_wrong_input(summary, tmp
     assert "OUTPUT folder of `python -m sb3_adama.experiments run`" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         main(["table", str(summary), "--methods", "adama", "--env", "pp"])
-    assert "No finished run matches" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    holds = "the finished runs hold the envs ['sb3_adama/CooperativeNavigation-v0', 'sb3_adama/GoingTogether-v0']"
+    assert "No finished run matches" in err and holds in err and "and the methods ['adama'" in err
+    # A folder whose runs have not finished: which, and how to go on (it said summary.csv does not exist).
+    run = tmp_path / "started" / "maddpg" / "gt" / "adama" / "seed_0"
+    run.mkdir(parents=True)
+    (run / "config.json").write_text("{}")
+    with pytest.raises(SystemExit):
+        main(["table", str(tmp_path / "started")])
+    err = capsys.readouterr().err
+    assert "No run in" in err and "has finished yet (1 unfinished, e.g. 'maddpg/gt/adama/seed_0')" in err
+    assert "Run the same `python -m sb3_adama.experiments run` command again" in err
 
 
 def test_labels_name_the_runs_of_each_input(summary, tmp_path, capsys):

@@ -389,7 +389,7 @@ def _grid(args: argparse.Namespace) -> int:
 
 
 def _table(args: argparse.Namespace) -> int:
-    from sb3_adama.experiments.tables import budget_table, grid_table, load_cells, returns_table
+    from sb3_adama.experiments.tables import budget_table, grid_table, load_cells, no_match_error, returns_table
 
     if args.grid:
         if args.until is not None:
@@ -404,6 +404,8 @@ def _table(args: argparse.Namespace) -> int:
     if args.until is not None and args.budget:
         raise ValueError("--budget describes whole runs: leave out --until.")
     cells = load_cells(args.inputs, labels, methods, until=args.until, envs=envs)
+    if not cells:  # say what there is to ask for
+        raise no_match_error(load_cells(args.inputs))  # (--methods and --env name the runs' own names)
     methods = labels or methods
     print(budget_table(cells, envs, methods) if args.budget else returns_table(cells, envs, methods, args.digits))
     return 0

@@ -258,11 +258,10 @@ def plan_runs(
             )
         budget = int(entry.n_timesteps if timesteps is None else timesteps)
         frequency = int(max(1, budget // 50) if eval_freq is None else eval_freq)
-        if budget < 1 or frequency < 1 or eval_episodes < 1:
-            raise ValueError(
-                f"timesteps, eval_freq and eval_episodes must be >= 1 (--timesteps, --eval-freq, --eval-episodes), "
-                f"got {budget}, {frequency} and {eval_episodes}."
-            )
+        given = {"--timesteps": budget, "--eval-freq": frequency, "--eval-episodes": eval_episodes}
+        wrong = [f"{option} {value}" for option, value in given.items() if value < 1]
+        if wrong:  # (only what was wrong: --eval-freq is derived from --timesteps when not given)
+            raise ValueError(f"{' and '.join(wrong)}: each of --timesteps, --eval-freq, --eval-episodes must be >= 1.")
         for method in methods[env_id]:
             method_kwargs = get_method(method).model_kwargs(model_kwargs, n_agents)
             for seed in seeds:

@@ -65,7 +65,15 @@ def _csv_file(path: str | pathlib.Path, name: str, what: str) -> pathlib.Path:
     """
     path = pathlib.Path(path)
     if path.is_dir():
-        path = path / name
+        folder, path = path, path / name
+        runs = folder.rglob("config.json") if name == "summary.csv" and not path.is_file() else ()
+        unfinished = sorted(run.parent for run in runs if not (run.parent / "done.json").exists())
+        if unfinished:
+            raise ValueError(
+                f"No run in {str(folder)!r} has finished yet ({len(unfinished)} unfinished, e.g. "
+                f"{str(unfinished[0].relative_to(folder))!r}): the table reads finished runs. Run the same "
+                "`python -m sb3_adama.experiments run` command again to continue them."
+            )
     if not path.is_file():
         raise ValueError(f"{str(path)!r} does not exist: pass {what}.")
     with path.open(newline="") as file:
@@ -204,6 +212,22 @@ def _select(cells: list[Cell], envs: Sequence[str] | None, methods: Sequence[str
     return [cell for cell in cells if (not envs or cell.env in envs) and (not methods or cell.method in methods)]
 
 
+def no_match_error(cells: list[Cell]) -> ValueError:
+    """The error for envs and methods that no finished run has: the ones ``cells`` (all the runs read) hold."""
+    return ValueError(
+        "No finished run matches the envs and methods asked for: the finished runs hold the envs "
+        f"{sorted({cell.env for cell in cells})} and the methods {sorted({cell.method for cell in cells})}."
+    )
+
+
+def _check_selection(cells: list[Cell], envs: Sequence[str] | None, methods: Sequence[str] | None) -> list[Cell]:
+    """The cells selected; :func:`no_match_error` where none is."""
+    selected = _select(cells, envs, methods)
+    if not selected:
+        raise no_match_error(cells)
+    return selected
+
+
 def _order(values: list[str], wanted: Sequence[str] | None) -> list[str]:
     present = list(dict.fromkeys(values))
     return [value for value in wanted if value in present] if wanted else present
@@ -228,9 +252,7 @@ def returns_table(
     from sb3_adama.experiments.config import env_label
     from sb3_adama.experiments.methods import METHODS
 
-    cells = _select(cells, envs, methods)
-    if not cells:
-        raise ValueError("No finished run matches the envs and methods asked for.")
+    cells = _check_selection(cells, envs, methods)
     env_order = _order([cell.env for cell in cells], envs)
     algos = list(dict.fromkeys(cell.algo for cell in cells))
     rows = [(algo, method) for algo in algos for method in _order([c.method for c in cells if c.algo == algo], methods)]
@@ -279,9 +301,7 @@ def budget_table(cells: list[Cell], envs: Sequence[str] | None = None, methods: 
     """
     from sb3_adama.experiments.config import env_label
 
-    cells = _select(cells, envs, methods)
-    if not cells:
-        raise ValueError("No finished run matches the envs and methods asked for.")
+    cells = _check_selection(cells, envs, methods)
     lines = [
         (
             "| algo | env | runs | env steps / run | episodes / run | gradient steps / run | wall time / run (mean) "
