@@ -68,7 +68,7 @@ def _csv_file(path: str | pathlib.Path, name: str, what: str) -> pathlib.Path:
         folder, path = path, path / name
         runs = folder.rglob("config.json") if name == "summary.csv" and not path.is_file() else ()
         unfinished = sorted(run.parent for run in runs if not (run.parent / "done.json").exists())
-        if unfinished:
+        if unfinished and not any(folder.rglob("done.json")):
             raise ValueError(
                 f"No run in {str(folder)!r} has finished yet ({len(unfinished)} unfinished, e.g. "
                 f"{str(unfinished[0].relative_to(folder))!r}): the table reads finished runs. Run the same "
