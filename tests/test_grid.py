@@ -341,6 +341,33 @@ def test_a_worker_of_the_command_killed_mid_trial_is_replaced_and_the_grid_finis
     }  # fmt: skip
 
 
+def test_a_worker_whose_trial_another_completed_while_it_trained_goes_on_and_the_grid_finishes(
+    tmp_path, monkeypatch, capsys
+):
+    # Seen once in a loaded test run after a worker was killed: a worker's tell found its trial COMPLETE ("Cannot
+    # tell a COMPLETE trial."), and the worker failed the whole grid. Its runs are saved: it goes on.
+    import sb3_adama.experiments.grid as grid
+
+    storage = f"sqlite:///{tmp_path / 'optuna.db'}"
+    calls = []
+
+    def run_one(spec, wait=False):
+        summary = real_run_one(spec, wait=wait)
+        calls.append(spec.directory)
+        if len(calls) == 2:
+            other = optuna.load_study(study_name=STUDY, storage=storage)
+            (running,) = other.get_trials(states=(optuna.trial.TrialState.RUNNING,))
+            other.tell(running.number, summary["final_mean_return"])
+        return summary
+
+    real_run_one = grid.run_one
+    monkeypatch.setattr(grid, "run_one", run_one)
+    assert main(grid_command(tmp_path, "--timesteps", "300", "--eval-freq", "300")[3:]) == 0
+    assert "was finished by another worker while this one trained it" in capsys.readouterr().err
+    study = optuna.load_study(study_name=STUDY, storage=storage)
+    assert [t.state for t in study.trials].count(optuna.trial.TrialState.COMPLETE) == 4 and len(calls) == 4
+
+
 def test_a_worker_whose_trial_was_failed_as_stale_while_it_trained_goes_on_and_the_grid_finishes(
     tmp_path, monkeypatch, capsys
 ):

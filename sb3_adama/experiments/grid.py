@@ -369,9 +369,13 @@ def work(search: GridSearch, progress_bar: bool = True) -> GridStatus:
                         raise
                     # This worker's heartbeats were late (a stalled or overloaded machine): another worker failed
                     # its trial as stale and re-queued the pair. The runs are saved; the re-queued trial reads them.
+                    taken = study._storage.get_trial(objective.trial_id)
                     print(
-                        f"trial {study._storage.get_trial(objective.trial_id).number} was failed as stale while this "
-                        "worker trained it (its heartbeats were late); its re-queued trial takes the saved runs",
+                        f"trial {taken.number} was failed as stale while this worker trained it (its heartbeats were "
+                        "late); its re-queued trial takes the saved runs"
+                        if taken.state == optuna.trial.TrialState.FAIL
+                        else f"trial {taken.number} was finished by another worker while this one trained it: its "
+                        "runs are saved",
                         file=sys.stderr,
                         flush=True,
                     )
@@ -402,10 +406,13 @@ def work(search: GridSearch, progress_bar: bool = True) -> GridStatus:
 
 
 def _taken_over(study: Any, trial_id: int | None) -> bool:
-    """Whether this worker's trial ``trial_id`` was finished by someone else (failed as stale) before it could tell."""
+    """
+    Whether this worker's trial ``trial_id`` was finished by someone else before it could tell: failed as stale
+    (its heartbeats late), or, seen once in a loaded test run after a worker was killed, completed.
+    """
     if trial_id is None:
         return False
-    return study._storage.get_trial(trial_id).state == _optuna().trial.TrialState.FAIL
+    return study._storage.get_trial(trial_id).state.is_finished()
 
 
 def requeue_running(search: GridSearch) -> int:
