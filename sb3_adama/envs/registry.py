@@ -74,14 +74,15 @@ def _pettingzoo_registry() -> dict[str, Any] | None:
     return registry
 
 
-def _registry_id(name: str) -> str | None:
+def _registry_id(name: str, api: str = "parallel") -> str | None:
+    """``name`` as an id of PettingZoo's ``api`` ("parallel" or "aec") registry, or None."""
     registry = _pettingzoo_registry()
     if registry is None or "/" not in name:
         return None
     import pettingzoo
 
     try:
-        return pettingzoo.spec("parallel", name).id
+        return pettingzoo.spec(api, name).id
     except Exception:  # PettingZoo's NameNotFound, VersionNotFound, NamespaceNotFound; a malformed id
         return None
 
@@ -133,17 +134,6 @@ def aec_only_message(name: str) -> str:
         "(mpe/simple_spread-v4, sisl/multiwalker-v10, or a module with parallel_env)."
     )
 
-
-def _aec_registry_id(name: str) -> str | None:
-    """``name`` as an id of PettingZoo's AEC registry (which the parallel one lacks), or None."""
-    if _pettingzoo_registry() is None or "/" not in name:
-        return None
-    import pettingzoo
-
-    try:
-        return pettingzoo.spec("aec", name).id
-    except Exception:  # PettingZoo's NameNotFound, VersionNotFound, NamespaceNotFound; a malformed id
-        return None
 
 
 def _defines_parallel_env(path: str) -> bool:
@@ -211,7 +201,7 @@ def resolve_env_id(name: str) -> str:
             return found
     if _namespace_module(name) is not None or _module_with_parallel_env(name) is not None:
         return name
-    aec = _aec_registry_id(name)
+    aec = _registry_id(name, "aec")  # in the turn-based registry only
     if aec is not None:
         raise UnknownEnvError(aec_only_message(aec))
     raise UnknownEnvError(unknown_env_message(name))
