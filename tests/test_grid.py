@@ -341,6 +341,36 @@ def test_a_worker_of_the_command_killed_mid_trial_is_replaced_and_the_grid_finis
     }  # fmt: skip
 
 
+def test_two_workers_never_take_the_same_queued_trial_from_a_sqlite_storage(tmp_path):
+    # Python's sqlite3 begins a transaction at its first write, not its first read: a worker that read a re-queued
+    # trial as WAITING, and then marked it RUNNING, let a second worker read it as WAITING in between, and both
+    # trained the same pair (the second to finish: "Cannot tell a COMPLETE trial."). Here the second worker asks
+    # just before the first writes, as the two did in a loaded run.
+    import threading
+
+    from sqlalchemy import event
+
+    url = f"sqlite:///{tmp_path / 'optuna.db'}"
+    storage = make_storage(url)
+    first = optuna.create_study(study_name=STUDY, storage=storage)
+    for x in (0.0, 1.0):
+        first.enqueue_trial({"x": x})
+    second = optuna.load_study(study_name=STUDY, storage=make_storage(url))
+    taken = {}
+    asking = threading.Thread(target=lambda: taken.update(second=second.ask().number))
+
+    def second_asks_now(_connection, _cursor, statement, *_):
+        if statement.startswith("UPDATE trials SET state") and not asking.is_alive() and "second" not in taken:
+            asking.start()
+            asking.join(timeout=3)  # with the lock taken at the read, it waits for this worker's transaction
+
+    event.listen(storage.engine, "before_cursor_execute", second_asks_now)
+    taken["first"] = first.ask().number
+    asking.join(timeout=120)
+    assert sorted(taken.values()) == [0, 1]
+    assert [t.state for t in first.get_trials()] == [optuna.trial.TrialState.RUNNING] * 2
+
+
 def test_a_worker_whose_trial_another_completed_while_it_trained_goes_on_and_the_grid_finishes(
     tmp_path, monkeypatch, capsys
 ):

@@ -184,7 +184,7 @@ def make_storage(
     # times in all; the last try's error is the one raised.
     for attempt in range(1, 10):
         try:
-            return connect()
+            return _locked_from_the_start(connect())
         except (ArgumentError, NoSuchModuleError) as error:  # not a URL a database engine takes: no retry helps
             raise ValueError(
                 f"--storage {url!r} is not a storage Optuna can open ({error}): give sqlite:///grid.db, "
@@ -193,12 +193,38 @@ def make_storage(
         except SQLAlchemyError:
             time.sleep(0.2 * attempt)
     try:
-        return connect()
+        return _locked_from_the_start(connect())
     except SQLAlchemyError as error:
         raise ValueError(
             f"--storage {url!r} cannot be opened ({type(error).__name__}: {getattr(error, 'orig', None) or error}): "
             "check that its database server is running and reachable, or give another --storage."
         ) from None
+
+
+def _locked_from_the_start(storage: Any) -> Any:
+    """
+    Make each transaction on a SQLite storage take the database's write lock when it begins (``BEGIN IMMEDIATE``),
+    and return the storage. Python's sqlite3 begins a transaction only at its first write, so Optuna's read-then-set
+    of a queued trial's state was not atomic: two workers could both read a re-queued trial as WAITING and both mark
+    it RUNNING, train the same pair twice, and the second to finish failed to tell it ("Cannot tell a COMPLETE
+    trial."). PostgreSQL and MySQL lock the row Optuna reads for update, and need nothing.
+    """
+    from sqlalchemy import event
+
+    engine = storage.engine
+    if engine.dialect.name != "sqlite":
+        return storage
+
+    @event.listens_for(engine, "connect")
+    def _no_implicit_begin(dbapi_connection: Any, _record: Any) -> None:
+        dbapi_connection.isolation_level = None  # sqlite3 leaves BEGIN to the listener below
+
+    @event.listens_for(engine, "begin")
+    def _begin_immediate(connection: Any) -> None:
+        connection.exec_driver_sql("BEGIN IMMEDIATE")
+
+    engine.dispose()  # connections opened before the listeners are opened again with them
+    return storage
 
 
 def _key(critic_lr: float, actor_lr_norm: float) -> tuple[float, float]:
@@ -408,7 +434,8 @@ def work(search: GridSearch, progress_bar: bool = True) -> GridStatus:
 def _taken_over(study: Any, trial_id: int | None) -> bool:
     """
     Whether this worker's trial ``trial_id`` was finished by someone else before it could tell: failed as stale
-    (its heartbeats late), or, seen once in a loaded test run after a worker was killed, completed.
+    (its heartbeats late), or completed (by a worker that took the same queued trial, as two could on SQLite before
+    its transactions took the lock at their start; kept for storages that may still let them).
     """
     if trial_id is None:
         return False
