@@ -95,16 +95,16 @@ def test_the_mujoco_floor_stage_plans_dops_three_halfcheetah_seeds_with_a_floor(
     assert "--controller l=0.002 actor_floor=0.5" in command
 
 
-def test_the_mpe_floor_stage_plans_the_defaults_mpe_runs_with_a_floor_and_one_check_run(tmp_path):
+def test_the_mpe_floor_stage_plans_the_defaults_mpe_runs_with_and_without_a_floor(tmp_path):
     runs = planned("mpe_floor", tmp_path)
     scenarios = ("GoingTogether", "CooperativeNavigation", "PredatorPrey", "Clustering")
-    assert runs == ["maddpg/sb3_adama-GoingTogether-v0/adama_adam/seed_0"] + [
-        f"maddpg/sb3_adama-{name}-v0/adama_adam/seed_{seed}" for name in scenarios for seed in range(5)
-    ]
+    each = [[f"maddpg/sb3_adama-{name}-v0/adama_adam/seed_{seed}" for seed in range(5)] for name in scenarios]
+    assert runs == [run for five in each for run in five + five]  # per scenario: without, then with the floor
     command = subprocess.run(
         ["bash", "-c", f'PY="echo" STUDY_OUT={tmp_path} bash {SCRIPT} mpe_floor'],
         cwd=ROOT, capture_output=True, text=True, timeout=60,
     ).stdout.splitlines()  # fmt: skip
-    check, *floored = [line for line in command if "experiments run" in line]
-    assert "actor_floor" not in check and "mpe_floor_check" in check
-    assert all("--controller actor_floor=0.5" in line and "/mpe_floor " in line for line in floored)
+    lines = [line for line in command if "experiments run" in line]
+    assert len(lines) == 8
+    assert all("actor_floor" not in line and line.endswith("/mpe_floor_base") for line in lines[::2])
+    assert all("--controller actor_floor=0.5" in line and line.endswith("/mpe_floor") for line in lines[1::2])

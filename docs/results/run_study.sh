@@ -16,7 +16,7 @@
 #   bash docs/results/run_study.sh mujoco      # HalfCheetah 2x3 and Ant 4x2: MADDPG and DOP x AdaMa, SGD, RMSprop
 #   bash docs/results/run_study.sh mujoco_learn  # the learning configs (zoo_configs/*_mujoco.yml), 3e5 steps, 3 seeds
 #   bash docs/results/run_study.sh mujoco_floor  # DOP's default in HalfCheetah with a floor on each actor's share
-#   bash docs/results/run_study.sh mpe_floor   # the same floor on MADDPG's default in the MPE tasks, 5 seeds
+#   bash docs/results/run_study.sh mpe_floor   # the same floor on MADDPG's default in the MPE tasks, with and without, 5 seeds
 #   bash docs/results/run_study.sh ant_state_actors  # a diagnostic: the 4x2 Ant default with actors that read the state
 #   bash docs/results/run_study.sh mujoco_long  # one seed of the default on to 1e6 steps per robot
 #   bash docs/results/run_study.sh fig9        # Figure 9 at the learning configs' setting, 1e5 steps, 2 seeds
@@ -146,15 +146,14 @@ mujoco_floor)
     ;;
 mpe_floor)
     # Issue 16: would the floor (AdaMa(actor_floor=0.5)) cost anything as MADDPG's default, where no actor starves?
-    # The mpe stage's adama_adam (the default, 5 seeds, 4 scenarios) with the floor. First, the default's seed 0 in
-    # GT again at this commit, into its own folder: it must equal the mpe stage's run, so that the two are compared
-    # at the same training code.
-    $PY -m sb3_adama.experiments run --env gt --conf-file "$CONF" --methods adama_adam --seeds 1 $(budget gt) \
-        "${NENVS[@]}" --hyperparams "$EXPLORE" --output "$OUT/mpe_floor_check" --no-save-model --no-progress-bar
+    # The mpe stage's adama_adam (the default, 4 scenarios) with and without the floor, 5 seeds each, both here:
+    # a seed trained again on another machine is another sample of it (the mpe stage's runs were trained on the
+    # first machine), so the default is trained again beside the floored runs, seed for seed.
     for env in gt cn pp cl; do
-        $PY -m sb3_adama.experiments run --env "$env" --conf-file "$CONF" --methods adama_adam --seeds 5 \
-            $(budget "$env") "${NENVS[@]}" --hyperparams "$EXPLORE" --controller actor_floor=0.5 \
-            --output "$OUT/mpe_floor" --no-save-model --no-progress-bar --workers "${WORKERS:-1}"
+        common=(--env "$env" --conf-file "$CONF" --methods adama_adam --seeds 5 $(budget "$env") "${NENVS[@]}"
+                --hyperparams "$EXPLORE" --no-save-model --no-progress-bar --workers "${WORKERS:-1}")
+        $PY -m sb3_adama.experiments run "${common[@]}" --output "$OUT/mpe_floor_base"
+        $PY -m sb3_adama.experiments run "${common[@]}" --controller actor_floor=0.5 --output "$OUT/mpe_floor"
     done
     ;;
 ant_state_actors)
