@@ -21,7 +21,8 @@ refused here. The package's configs give the budget as ``l`` inside ``lr_control
 ``-optimize`` tunes the configured controller's own parameters: ``m`` (log-uniform in [1, 1000]) for ``adama``
 and ``adaptive_magnitude``, ``critic_lr`` and ``actor_lr_norm`` (0.001 to 0.01 in steps of 0.001, the paper's
 grid as a search space) for ``fixed`` and ``adaptive_direction``. It reads which controller the entry configures
-from the study's user attributes, which rl-zoo writes when it creates the study; the controller's other settings
+from the study's user attributes, which rl-zoo writes when it creates the study (an entry without one trains the
+algorithms' default, ``adama``, and that is tuned); the controller's other settings
 are recorded as one-choice parameters, so that ``--trial-id`` rebuilds the whole controller.
 """
 
@@ -140,9 +141,16 @@ def _save_final_models_as_zip() -> None:
     ExperimentManager.save_trained_model = save_trained_model
 
 
+DEFAULT_CONTROLLER = "adama"  # MADDPG's and DOP's lr_controller when an entry gives none
+
+
 def _configured_controller(trial: Any) -> tuple[str, dict[str, Any]]:
     """The entry's controller alias and its settings, from the user attributes rl-zoo gives the study."""
     attrs = trial.study.user_attrs
+    if "lr_controller" not in attrs and "command" in attrs:
+        # rl-zoo made the study (it records the command) from an entry without `lr_controller`: the algorithm's
+        # default controller, AdaMa, is what that entry trains, and what is tuned.
+        attrs = {**attrs, "lr_controller": DEFAULT_CONTROLLER}
     if "lr_controller" not in attrs:
         raise ValueError(
             "The study has no `lr_controller` user attribute, which rl-zoo writes when it creates a study: run the "

@@ -184,6 +184,13 @@ def test_load_with_new_rates_gives_the_model_a_controller_built_from_them(tmp_pa
     with pytest.raises(ValueError, match="learning_rate=-0.1: a new rate budget l is a positive float"):
         MADDPG.load(path, learning_rate=-0.1)
 
+    # The constructor as load: a learning_rate that the kwargs' own rates would override is refused, not dropped.
+    for alias, own in (("adama", {"l": 0.01}), ("fixed", {"critic_lr": 1e-3, "actor_lr_norm": 2e-3})):
+        with pytest.raises(ValueError, match="learning_rate=0.005 would change nothing"):
+            MADDPG("MlpPolicy", env, learning_rate=0.005, lr_controller=alias, lr_controller_kwargs=own, **FAST)
+    with pytest.raises(ValueError, match="l only sets the rates that are not given"):
+        MADDPG("MlpPolicy", env, lr_controller="fixed", lr_controller_kwargs={**own, "l": 0.1}, **FAST)
+    assert MADDPG("MlpPolicy", env, learning_rate=0.004, lr_controller="fixed", **FAST).lr_controller.critic_lr == 0.002
     MADDPG("MlpPolicy", env, lr_controller_kwargs={"l": 0.02}, **FAST).save(tmp_path / "own_l.zip")
     with pytest.raises(ValueError, match="set the rates themselves.*lr_controller_kwargs"):
         MADDPG.load(tmp_path / "own_l.zip", custom_objects={"learning_rate": 1e-4})

@@ -177,6 +177,13 @@ def test_sampler_tunes_m_and_keeps_the_other_adama_settings():
     assert (kwargs["l"], kwargs["alpha"], kwargs["epsilon"]) == (1e-2, 0.99, 0.1)
     with pytest.raises(ValueError, match="user attribute"):
         sample_lr_controller_params(optuna.create_study().ask(), 16, 1, {})
+    # An entry without lr_controller trains the default controller, AdaMa: rl-zoo's study (it records the command)
+    # has no lr_controller attribute then, and m is tuned.
+    study = optuna.create_study()
+    study.set_user_attr("command", "python -m sb3_adama.zoo train -optimize")
+    study.set_user_attr("batch_size", "32")
+    sampled = sample_lr_controller_params(study.ask(), 16, 1, {})
+    assert sampled["lr_controller"] == "adama" and 1.0 <= sampled["lr_controller_kwargs"]["m"] <= 1000.0
 
 
 def test_launcher_help_and_unknown_script(capsys):

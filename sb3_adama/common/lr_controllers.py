@@ -619,6 +619,11 @@ def make_lr_controller(
 
     if name == "fixed":
         budget = kwargs.pop("l", None)
+        if budget is not None and {"critic_lr", "actor_lr_norm"} <= set(kwargs):
+            raise ValueError(
+                f"lr_controller_kwargs give 'fixed' critic_lr, actor_lr_norm and l={budget!r}: l only sets the "
+                "rates that are not given (l / 2 each), so it would change nothing. Drop l, or one of the rates."
+            )
         if budget is not None or "critic_lr" not in kwargs or "actor_lr_norm" not in kwargs:
             half = _budget(budget, default_l) / 2
             kwargs.setdefault("critic_lr", half)

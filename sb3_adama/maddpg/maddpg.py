@@ -41,6 +41,7 @@ SelfMADDPG = TypeVar("SelfMADDPG", bound="MADDPG")
 
 # Version of the extra state MADDPG saves beside SB3's (random generators, exploration position).
 _SAVE_FORMAT_VERSION = 1
+DEFAULT_LEARNING_RATE = 2e-2  # MADDPG's budget l for its default controller, AdaMa on Adam
 
 
 class ActorObjective(NamedTuple):
@@ -314,7 +315,7 @@ class MADDPG(OffPolicyAlgorithm):
         self,
         policy: str | type[MADDPGPolicy],
         env: GymEnv | str | None,
-        learning_rate: float = 2e-2,
+        learning_rate: float = DEFAULT_LEARNING_RATE,
         lr_controller: str | LRController = "adama",
         lr_controller_kwargs: dict[str, Any] | None = None,
         buffer_size: int = 1_000_000,
@@ -417,6 +418,14 @@ class MADDPG(OffPolicyAlgorithm):
             support_multi_env=True,
         )
         self.lr_controller = make_lr_controller(lr_controller, lr_controller_kwargs, float(learning_rate))
+        if isinstance(lr_controller, str) and float(learning_rate) != DEFAULT_LEARNING_RATE:
+            own = settings_for(lr_controller_kwargs or {}, lr_controller.lower(), owner=lr_controller.lower())
+            if "l" in own or {"critic_lr", "actor_lr_norm"} <= set(own):
+                raise ValueError(
+                    f"learning_rate={learning_rate!r} would change nothing: lr_controller_kwargs "
+                    f"{lr_controller_kwargs} set the rates of {lr_controller!r} themselves. Give the rates there, or leave "
+                    "learning_rate out."
+                )
         self.lr_controller_kwargs = lr_controller_kwargs
         # The alias it was built from (saved): load rebuilds the controller by it for a new learning_rate or kwargs.
         self._lr_controller_alias = lr_controller.lower() if isinstance(lr_controller, str) else None
