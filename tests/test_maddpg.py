@@ -7,6 +7,7 @@ import torch as th
 from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import DummyVecEnv, VecFrameStack
+from torch import nn
 from toy_envs import make_toy_env
 
 from sb3_adama import DOP, MADDPG, FixedLR
@@ -498,6 +499,29 @@ def test_action_noise_sized_for_another_env_is_refused_at_construction():
 def test_bad_net_arch_is_refused_with_its_form(net_arch, name):
     with pytest.raises(ValueError, match=rf"{name} must be a list of hidden layer sizes.*\[256, 256\]"):
         MADDPG("MlpPolicy", make_toy_env(), policy_kwargs=dict(net_arch=net_arch), **FAST)
+
+
+@pytest.mark.parametrize("activation_fn", ["relu", "nn.ReLU", th.relu, nn.ReLU()])
+def test_an_activation_that_is_not_a_module_class_is_refused_with_its_form(activation_fn):
+    with pytest.raises(ValueError, match="activation_fn must be a torch.nn.Module class such as torch.nn.ReLU"):
+        MADDPG("MlpPolicy", make_toy_env(), policy_kwargs=dict(activation_fn=activation_fn), **FAST)
+    MADDPG("MlpPolicy", make_toy_env(), policy_kwargs=dict(activation_fn=nn.Tanh), **FAST)
+
+
+def test_load_of_a_file_that_is_no_model_of_the_package_says_what_it_is(tmp_path):
+    import zipfile
+
+    from stable_baselines3 import TD3
+
+    with zipfile.ZipFile(tmp_path / "notes.zip", "w") as archive:
+        archive.writestr("notes.txt", "not a model")
+    with pytest.raises(ValueError, match="notes.zip is a zip file but not a saved model.*MADDPG.save"):
+        MADDPG.load(tmp_path / "notes.zip")
+    TD3("MlpPolicy", "Pendulum-v1", buffer_size=100).save(tmp_path / "td3")
+    with pytest.raises(ValueError, match="td3.zip holds a model of stable_baselines3's TD3.*TD3.load"):
+        MADDPG.load(tmp_path / "td3")
+    MADDPG("MlpPolicy", make_toy_env(), **FAST).save(tmp_path / "maddpg")
+    assert isinstance(MADDPG.load(tmp_path / "maddpg"), MADDPG)
 
 
 def test_net_arch_forms_build_those_layers():

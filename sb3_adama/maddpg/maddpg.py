@@ -216,6 +216,44 @@ def _saved_algorithm(path: Any) -> str | None:
     return "DOP" if module.startswith("sb3_adama.dop") else "MADDPG" if module.startswith("sb3_adama.maddpg") else None
 
 
+def _not_a_model_for(cls_name: str, path: Any) -> str | None:
+    """
+    Why the zip file at ``path`` cannot be a model ``cls_name.load`` loads, or None when it may be one (or is no
+    zip file or a stream: SB3 says so itself). Said here, where SB3 would fail with a KeyError about spaces, or
+    with a TypeError from inside another algorithm's policy.
+    """
+    import json
+    import zipfile
+
+    if not isinstance(path, (str, pathlib.Path)):
+        return None
+    path = pathlib.Path(path)
+    if not path.is_file() and path.with_suffix(".zip").is_file():
+        path = path.with_suffix(".zip")
+    try:
+        with zipfile.ZipFile(path) as archive:
+            names = archive.namelist()
+            data = json.loads(archive.read("data")) if "data" in names else None
+    except (OSError, zipfile.BadZipFile):
+        return None
+    except ValueError:
+        data = None
+    if not isinstance(data, dict) or "observation_space" not in data or "policy_class" not in data:
+        return (
+            f"{path} is a zip file but not a saved model (no model data in it, as SB3's save writes): give a file "
+            f"written by {cls_name}.save."
+        )
+    policy = data["policy_class"]
+    module = policy.get("__module__") if isinstance(policy, dict) else None
+    if isinstance(module, str) and module.split(".")[0] in ("stable_baselines3", "sb3_contrib"):
+        algorithm = module.split(".")[1].upper() if module.count(".") >= 1 else module
+        return (
+            f"{path} holds a model of {module.split('.')[0]}'s {algorithm} (its policy from {module}), not one of "
+            f"sb3_adama's: load it with that algorithm's load, e.g. {module.split('.')[0]}.{algorithm}.load."
+        )
+    return None
+
+
 def _unwrapped_constant(learning_rate: Any) -> Any:
     """The number in SB3's ``ConstantSchedule`` (SB3 2.6 and newer), in which rl-zoo wraps a config's number."""
     constant = getattr(sb3_utils, "ConstantSchedule", None)
@@ -423,8 +461,8 @@ class MADDPG(OffPolicyAlgorithm):
             if "l" in own or {"critic_lr", "actor_lr_norm"} <= set(own):
                 raise ValueError(
                     f"learning_rate={learning_rate!r} would change nothing: lr_controller_kwargs "
-                    f"{lr_controller_kwargs} set the rates of {lr_controller!r} themselves. Give the rates there, or leave "
-                    "learning_rate out."
+                    f"{lr_controller_kwargs} set the rates of {lr_controller!r} themselves. Give the rates there, or "
+                    "leave learning_rate out."
                 )
         self.lr_controller_kwargs = lr_controller_kwargs
         # The alias it was built from (saved): load rebuilds the controller by it for a new learning_rate or kwargs.
@@ -653,6 +691,9 @@ class MADDPG(OffPolicyAlgorithm):
         if changed:
             # Read by _setup_model, which SB3's load calls once the saved attributes and these are in place.
             kwargs["_lr_changed_at_load"] = changed
+        problem = _not_a_model_for(cls.__name__, path)
+        if problem is not None:
+            raise ValueError(problem)
         saved_by = _saved_algorithm(path)
         if saved_by == "MADDPG" and cls._decomposed_critic:
             raise ValueError(

@@ -436,6 +436,11 @@ class MADDPGPolicy(BasePolicy):
         self._check_layout(agent_layout)
         self.agent_layout = agent_layout
         self.net_arch = net_arch
+        if not (isinstance(activation_fn, type) and issubclass(activation_fn, nn.Module)):
+            raise ValueError(
+                f"activation_fn must be a torch.nn.Module class such as torch.nn.ReLU (in an rl-zoo config: nn.ReLU), "
+                f"got {activation_fn!r}."
+            )
         self.activation_fn = activation_fn
         self._build(lr_schedule)
 
