@@ -305,6 +305,19 @@ def test_a_portable_checkpoint_continues_the_run_bit_for_bit_without_its_buffer(
     env, reference = straight_spread
     spec = interrupted(env, tmp_path / "runs", steps=900)  # checkpoints at 400 and 800 env steps
     assert main(["portable", str(tmp_path / "runs")]) == 0
+    assert "still training" not in capsys.readouterr().err
+    # A run that a process trains meanwhile (it holds the run's lock): its last checkpoint is made portable, and
+    # `portable` says that the run goes on past it.
+    import fcntl
+
+    with open(spec.path.parent / f".{spec.path.name}.lock", "a+") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        lock.truncate(0)
+        lock.write("4242")
+        lock.flush()
+        assert main(["portable", str(tmp_path / "runs")]) == 0
+        fcntl.flock(lock, fcntl.LOCK_UN)
+    assert "process 4242 is still training it: this is its checkpoint at 800 steps" in capsys.readouterr().err
     portable = spec.path / "checkpoint.portable"
     assert sorted(path.name for path in portable.iterdir()) == ["actions.npz", "env.pkl", "model.zip", "state.json"]
     assert json.loads((portable / "state.json").read_text())["num_timesteps"] == 800
@@ -349,6 +362,7 @@ def test_checkpoints_that_cannot_be_made_portable_are_named_and_left_alone(tmp_p
     assert main(["portable", str(tmp_path)]) == 0
     err = capsys.readouterr().err
     assert "left as it is" in err and "not replayable" in err and "0 checkpoint(s) made portable, 1 left" in err
+    assert "copy its run folder with checkpoint/ in it" in err  # what to do instead
     assert not (spec.path / "checkpoint.portable").exists() and (spec.path / "checkpoint").exists()
     with pytest.raises(SystemExit):
         main(["portable", str(tmp_path / "no such folder")])

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 import pathlib
 import sys
 from typing import Any
@@ -206,6 +207,27 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _training_process(run_dir: pathlib.Path) -> str | None:
+    """
+    The pid of the process training the run now, as its lock file names it, when a process holds that lock (read
+    from Linux's /proc/locks, so that nothing here takes the lock, even for an instant); else None.
+    """
+    import os
+
+    lock = run_dir.parent / f".{run_dir.name}.lock"
+    try:
+        stat = os.stat(lock)
+        where = f"{os.major(stat.st_dev):02x}:{os.minor(stat.st_dev):02x}:{stat.st_ino}"  # as /proc/locks writes it
+        held = any(
+            fields[1] == "FLOCK" and fields[5] == where
+            for fields in (line.split() for line in pathlib.Path("/proc/locks").read_text().splitlines())
+            if len(fields) > 5
+        )
+        return (lock.read_text().strip() or "unknown") if held else None
+    except OSError:
+        return None
+
+
 def _portable(args: argparse.Namespace) -> int:
     from sb3_adama.experiments.checkpoints import NAMES, write_portable
 
@@ -218,10 +240,25 @@ def _portable(args: argparse.Namespace) -> int:
             if (run_dir / "done.json").is_file() or not any((run_dir / name).exists() for name in NAMES[:2]):
                 continue
             try:
-                print(f"{write_portable(run_dir)}", file=sys.stderr)
+                target = write_portable(run_dir)
+                print(f"{target}", file=sys.stderr)
+                trainer = _training_process(run_dir)
+                if trainer is not None:
+                    steps = json.loads((target / "state.json").read_text())["num_timesteps"]
+                    print(
+                        f"  (process {trainer} is still training it: this is its checkpoint at {steps:,} steps; run "
+                        "portable again after its next checkpoint, or once it stops, to carry it on from there)",
+                        file=sys.stderr,
+                    )
                 made += 1
             except Exception as error:  # noqa: BLE001  (one unreadable checkpoint must not stop the others)
                 print(f"left as it is: {error}", file=sys.stderr)
+                if "pickled whole" in str(error):
+                    print(
+                        "  (to continue it on another machine, copy its run folder with checkpoint/ in it, "
+                        "as it is: the same library versions load it there)",
+                        file=sys.stderr,
+                    )
                 refused += 1
     print(f"portable: {made} checkpoint(s) made portable, {refused} left as they were", file=sys.stderr)
     if made + refused == 0:
