@@ -19,10 +19,11 @@ schedule: a number's (``ConstantSchedule``) MADDPG reads as the number, the budg
 refused here. The package's configs give the budget as ``l`` inside ``lr_controller_kwargs``.
 
 ``-optimize`` tunes the configured controller's own parameters: ``m`` (log-uniform in [1, 1000]) for ``adama``
-and ``adaptive_magnitude``, ``critic_lr`` and ``actor_lr_norm`` (0.001 to 0.01 in steps of 0.001, the paper's
-grid as a search space) for ``fixed`` and ``adaptive_direction``. It reads which controller the entry configures
-from the study's user attributes, which rl-zoo writes when it creates the study (an entry without one trains the
-algorithms' default, ``adama``, and that is tuned); the controller's other settings
+and ``adaptive_magnitude`` with a numeric ``m``, the budget ``l`` (log-uniform in [0.001, 0.1]) where ``m`` is
+``"auto"`` (the default: the run chooses it), ``critic_lr`` and ``actor_lr_norm`` (0.001 to 0.01 in steps of
+0.001, the paper's grid as a search space) for ``fixed`` and ``adaptive_direction``. It reads which controller the
+entry configures from the study's user attributes, which rl-zoo writes when it creates the study (an entry without
+one trains the algorithms' default, ``adama``, and that is tuned); the controller's other settings
 are recorded as one-choice parameters, so that ``--trial-id`` rebuilds the whole controller.
 """
 
@@ -63,6 +64,7 @@ example:
       --conf-file zoo_configs/maddpg.yml -tb runs/zoo-tb --eval-freq 10000 --seed 0
 """
 M_RANGE = (1.0, 1000.0)
+L_RANGE = (1e-3, 1e-1)  # the budgets of docs/RESULTS.md's l sweep
 RATE_GRID = (0.001, 0.01, 0.001)
 
 
@@ -182,6 +184,9 @@ def sample_lr_controller_params(trial: Any, n_actions: int, n_envs: int, additio
             "critic_lr": trial.suggest_float("critic_lr", low, high, step=step),
             "actor_lr_norm": trial.suggest_float("actor_lr_norm", low, high, step=step),
         }
+    elif settings.get("m", "auto") == "auto":
+        # m is chosen by the run itself (MADDPG's default): the budget l, the one rate left, is what is tuned.
+        tuned = {"l": trial.suggest_float("l", *L_RANGE, log=True)}
     else:
         tuned = {"m": trial.suggest_float("m", *M_RANGE, log=True)}
     for key, value in settings.items():

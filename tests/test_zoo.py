@@ -183,7 +183,16 @@ def test_sampler_tunes_m_and_keeps_the_other_adama_settings():
     study.set_user_attr("command", "python -m sb3_adama.zoo train -optimize")
     study.set_user_attr("batch_size", "32")
     sampled = sample_lr_controller_params(study.ask(), 16, 1, {})
-    assert sampled["lr_controller"] == "adama" and 1.0 <= sampled["lr_controller_kwargs"]["m"] <= 1000.0
+    assert sampled["lr_controller"] == "adama" and set(sampled["lr_controller_kwargs"]) == {"l"}  # m: "auto"
+    # With m = "auto" (the default), the run chooses m: l, the one rate left, is tuned, and m stays "auto".
+    study = optuna.create_study()
+    study.set_user_attr("lr_controller", "adama")
+    study.set_user_attr("lr_controller_kwargs", str({"m": "auto", "alpha": 0.99}))
+    for _ in range(5):
+        kwargs = sample_lr_controller_params(study.ask(), 16, 1, {})["lr_controller_kwargs"]
+        assert kwargs["m"] == "auto" and kwargs["alpha"] == 0.99 and 1e-3 <= kwargs["l"] <= 1e-1
+        controller = make_lr_controller("adama", kwargs, 1.0)
+        assert "m='auto'" in repr(controller) and controller.l == kwargs["l"]
 
 
 def test_launcher_help_and_unknown_script(capsys):
