@@ -185,10 +185,11 @@ def test_load_with_new_rates_gives_the_model_a_controller_built_from_them(tmp_pa
     with pytest.raises(ValueError, match="learning_rate=-0.1: a new rate budget l is a positive float"):
         MADDPG.load(path, learning_rate=-0.1)
 
-    # The constructor as load: a learning_rate that the kwargs' own rates would override is refused, not dropped.
+    # A learning_rate that the kwargs' own rates override is said, not dropped without a word.
     for alias, own in (("adama", {"l": 0.01}), ("fixed", {"critic_lr": 1e-3, "actor_lr_norm": 2e-3})):
-        with pytest.raises(ValueError, match="learning_rate=0.005 would change nothing"):
-            MADDPG("MlpPolicy", env, learning_rate=0.005, lr_controller=alias, lr_controller_kwargs=own, **FAST)
+        with pytest.warns(UserWarning, match="learning_rate=0.005 is not used"):
+            model = MADDPG("MlpPolicy", env, learning_rate=0.005, lr_controller=alias, lr_controller_kwargs=own, **FAST)
+        assert getattr(model.lr_controller, "l", None) == 0.01 or model.lr_controller.critic_lr == 1e-3
     with pytest.raises(ValueError, match="l only sets the rates that are not given"):
         MADDPG("MlpPolicy", env, lr_controller="fixed", lr_controller_kwargs={**own, "l": 0.1}, **FAST)
     assert MADDPG("MlpPolicy", env, learning_rate=0.004, lr_controller="fixed", **FAST).lr_controller.critic_lr == 0.002

@@ -459,10 +459,12 @@ class MADDPG(OffPolicyAlgorithm):
         if isinstance(lr_controller, str) and float(learning_rate) != DEFAULT_LEARNING_RATE:
             own = settings_for(lr_controller_kwargs or {}, lr_controller.lower(), owner=lr_controller.lower())
             if "l" in own or {"critic_lr", "actor_lr_norm"} <= set(own):
-                raise ValueError(
-                    f"learning_rate={learning_rate!r} would change nothing: lr_controller_kwargs "
-                    f"{lr_controller_kwargs} set the rates of {lr_controller!r} themselves. Give the rates there, or "
-                    "leave learning_rate out."
+                # A warning, not an error: a config may carry a learning_rate beside several controllers' settings
+                # (Table 2's entries), of which the one chosen sets its rates itself.
+                warnings.warn(
+                    f"learning_rate={learning_rate!r} is not used: lr_controller_kwargs {lr_controller_kwargs} set the "
+                    f"rates of {lr_controller!r} themselves. Give the rates there, or leave learning_rate out.",
+                    stacklevel=2,
                 )
         self.lr_controller_kwargs = lr_controller_kwargs
         # The alias it was built from (saved): load rebuilds the controller by it for a new learning_rate or kwargs.
