@@ -246,10 +246,15 @@ def _not_a_model_for(cls_name: str, path: Any) -> str | None:
     policy = data["policy_class"]
     module = policy.get("__module__") if isinstance(policy, dict) else None
     if isinstance(module, str) and module.split(".")[0] in ("stable_baselines3", "sb3_contrib"):
-        algorithm = module.split(".")[1].upper() if module.count(".") >= 1 else module
+        library, part = (module.split(".") + [""])[:2]
+        if part in ("", "common"):  # PPO, A2C, ...: their policies are in common/
+            return (
+                f"{path} holds a model of another {library} algorithm (its policy from {module}), not one of "
+                "sb3_adama's: load it with that algorithm's load."
+            )
         return (
-            f"{path} holds a model of {module.split('.')[0]}'s {algorithm} (its policy from {module}), not one of "
-            f"sb3_adama's: load it with that algorithm's load, e.g. {module.split('.')[0]}.{algorithm}.load."
+            f"{path} holds a model of {library}'s {part.upper()} (its policy from {module}), not one of "
+            f"sb3_adama's: load it with that algorithm's load, e.g. {library}.{part.upper()}.load."
         )
     return None
 
