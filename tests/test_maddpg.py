@@ -519,12 +519,12 @@ def test_load_of_a_file_that_is_no_model_of_the_package_says_what_it_is(tmp_path
     with pytest.raises(ValueError, match="notes.zip is a zip file but not a saved model.*MADDPG.save"):
         MADDPG.load(tmp_path / "notes.zip")
     TD3("MlpPolicy", "Pendulum-v1", buffer_size=100).save(tmp_path / "td3")
-    with pytest.raises(ValueError, match="td3.zip holds a model of stable_baselines3's TD3.*TD3.load"):
+    with pytest.raises(ValueError, match="td3 holds a model of stable_baselines3.s TD3.*TD3.load"):
         MADDPG.load(tmp_path / "td3")
     from stable_baselines3 import PPO
 
     PPO("MlpPolicy", "Pendulum-v1", n_steps=64, batch_size=64).save(tmp_path / "ppo")  # a policy from common/
-    with pytest.raises(ValueError, match="ppo.zip holds a model of another stable_baselines3 algorithm"):
+    with pytest.raises(ValueError, match="ppo holds a model of another stable_baselines3 algorithm"):
         MADDPG.load(tmp_path / "ppo")
     MADDPG("MlpPolicy", make_toy_env(), **FAST).save(tmp_path / "maddpg")
     assert isinstance(MADDPG.load(tmp_path / "maddpg"), MADDPG)

@@ -193,10 +193,10 @@ def _mismatch(model: Any, env: GymEnv, given_to: str = "set_env") -> str:
     )
 
 
-def _saved_algorithm(path: Any) -> str | None:
+def _saved_data(path: Any) -> dict[str, Any] | None:
     """
-    ``"DOP"`` or ``"MADDPG"`` when the file at ``path`` holds a model with the package's policy of that algorithm
-    (read from the module of its saved policy class), else None (a policy of one's own, a stream, no such file).
+    The model data SB3's save wrote into the zip file at ``path`` (its ``data`` entry, read as JSON; ``{}`` for a
+    zip file without readable model data), or None when ``path`` is a stream or no zip file (SB3 says so itself).
     """
     import json
     import zipfile
@@ -208,44 +208,46 @@ def _saved_algorithm(path: Any) -> str | None:
         path = path.with_suffix(".zip")  # SB3 adds .zip to a name without it
     try:
         with zipfile.ZipFile(path) as archive:
-            module = json.loads(archive.read("data"))["policy_class"]["__module__"]
-    except (OSError, KeyError, TypeError, ValueError, zipfile.BadZipFile):
+            data = json.loads(archive.read("data")) if "data" in archive.namelist() else {}
+    except (OSError, zipfile.BadZipFile):
         return None
-    if not isinstance(module, str):
+    except ValueError:
+        return {}
+    return data if isinstance(data, dict) else {}
+
+
+def _policy_module(data: dict[str, Any]) -> str | None:
+    policy = data.get("policy_class")
+    module = policy.get("__module__") if isinstance(policy, dict) else None
+    return module if isinstance(module, str) else None
+
+
+def _saved_algorithm(data: dict[str, Any] | None) -> str | None:
+    """
+    ``"DOP"`` or ``"MADDPG"`` when the saved ``data`` are of a model with the package's policy of that algorithm
+    (read from the module of its saved policy class), else None (a policy of one's own, a stream, no such file).
+    """
+    module = _policy_module(data) if data else None
+    if module is None:
         return None
     return "DOP" if module.startswith("sb3_adama.dop") else "MADDPG" if module.startswith("sb3_adama.maddpg") else None
 
 
-def _not_a_model_for(cls_name: str, path: Any) -> str | None:
+def _not_a_model_for(cls_name: str, path: Any, data: dict[str, Any] | None) -> str | None:
     """
-    Why the zip file at ``path`` cannot be a model ``cls_name.load`` loads, or None when it may be one (or is no
-    zip file or a stream: SB3 says so itself). Said here, where SB3 would fail with a KeyError about spaces, or
-    with a TypeError from inside another algorithm's policy.
+    Why the file at ``path``, whose saved ``data`` these are, cannot be a model ``cls_name.load`` loads, or None
+    when it may be one. Said here, where SB3 would fail with a KeyError about spaces, or with a TypeError from
+    inside another algorithm's policy.
     """
-    import json
-    import zipfile
-
-    if not isinstance(path, (str, pathlib.Path)):
+    if data is None:
         return None
-    path = pathlib.Path(path)
-    if not path.is_file() and path.with_suffix(".zip").is_file():
-        path = path.with_suffix(".zip")
-    try:
-        with zipfile.ZipFile(path) as archive:
-            names = archive.namelist()
-            data = json.loads(archive.read("data")) if "data" in names else None
-    except (OSError, zipfile.BadZipFile):
-        return None
-    except ValueError:
-        data = None
-    if not isinstance(data, dict) or "observation_space" not in data or "policy_class" not in data:
+    if "observation_space" not in data or "policy_class" not in data:
         return (
             f"{path} is a zip file but not a saved model (no model data in it, as SB3's save writes): give a file "
             f"written by {cls_name}.save."
         )
-    policy = data["policy_class"]
-    module = policy.get("__module__") if isinstance(policy, dict) else None
-    if isinstance(module, str) and module.split(".")[0] in ("stable_baselines3", "sb3_contrib"):
+    module = _policy_module(data)
+    if module is not None and module.split(".")[0] in ("stable_baselines3", "sb3_contrib"):
         library, part = (module.split(".") + [""])[:2]
         if part in ("", "common"):  # PPO, A2C, ...: their policies are in common/
             return (
@@ -698,10 +700,11 @@ class MADDPG(OffPolicyAlgorithm):
         if changed:
             # Read by _setup_model, which SB3's load calls once the saved attributes and these are in place.
             kwargs["_lr_changed_at_load"] = changed
-        problem = _not_a_model_for(cls.__name__, path)
+        data = _saved_data(path)
+        problem = _not_a_model_for(cls.__name__, path, data)
         if problem is not None:
             raise ValueError(problem)
-        saved_by = _saved_algorithm(path)
+        saved_by = _saved_algorithm(data)
         if saved_by == "MADDPG" and cls._decomposed_critic:
             raise ValueError(
                 f"{path} holds a MADDPG model (its policy is sb3_adama's MADDPGPolicy, with a joint critic): load it "
