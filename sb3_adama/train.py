@@ -1,16 +1,20 @@
 """Train one MADDPG model from the command line: ``python -m sb3_adama.train --help``."""
 
 import argparse
+import contextlib
 import json
 import pathlib
 import shlex
 import shutil
+import signal
 import sys
 import tempfile
+from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
 import torch as th
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 
 from sb3_adama.common.utils import (
     check_device,
@@ -18,7 +22,7 @@ from sb3_adama.common.utils import (
 )
 from sb3_adama.envs.registry import make_env
 from sb3_adama.experiments.config import evaluate_kwargs_string
-from sb3_adama.experiments.processes import SIGTERM_MESSAGE, sigterm_as_interrupt
+from sb3_adama.experiments.processes import SIGTERM_MESSAGE
 
 # Evaluation episodes are reset from this seed on, whatever the training seed (as the experiment runner's).
 EVAL_SEED = 10_000
@@ -235,9 +239,13 @@ def main(argv: list[str] | None = None) -> int:
     (output / "config.json").write_text(json.dumps(config, indent=2))
     from sb3_adama.common.callbacks import LearningRateLogger
 
+    asked = _StopWhenAsked()
     try:
-        with sigterm_as_interrupt():  # `kill <pid>` stops the run as Ctrl-C does
-            model.learn(args.timesteps, callback=LearningRateLogger(), progress_bar=not args.no_progress_bar)
+        with _sigterm_asks(asked):  # `kill <pid>` stops the run as Ctrl-C does, at its next env step
+            callback = CallbackList([LearningRateLogger(), asked])
+            model.learn(args.timesteps, callback=callback, progress_bar=not args.no_progress_bar)
+        if asked.asked and model.num_timesteps < args.timesteps:
+            raise KeyboardInterrupt(SIGTERM_MESSAGE)
     except KeyboardInterrupt as stop:
         # The run so far becomes a run folder of its own (its model, config and logs), and OUTPUT holds again what
         # it held before: nothing saved is lost, the old run's or this one's.
@@ -271,6 +279,36 @@ def main(argv: list[str] | None = None) -> int:
     if args.eval_episodes > 0:
         print(report_against_random(model, args, env_kwargs))
     return 0
+
+
+class _StopWhenAsked(BaseCallback):
+    """Ends ``learn`` at the next env step once ``asked`` is set (by SIGTERM: see :func:`_sigterm_asks`)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.asked = False
+
+    def _on_step(self) -> bool:
+        return not self.asked
+
+
+@contextlib.contextmanager
+def _sigterm_asks(callback: _StopWhenAsked) -> Iterator[None]:
+    """
+    Within the block, SIGTERM asks ``callback`` to end the training at its next env step, rather than raising a
+    KeyboardInterrupt at whatever line the signal finds: once, in a loaded test run, a process so interrupted never
+    exited (one raised inside tensorboard's event writer may leave its lock held, and closing the logger then
+    waits for ever: the likely cause, not shown). Ctrl-C stays Python's KeyboardInterrupt.
+    """
+
+    def ask(signum: int, frame: object) -> None:
+        callback.asked = True
+
+    previous = signal.signal(signal.SIGTERM, ask)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 # MADDPG's arguments that this command sets from its own options.
