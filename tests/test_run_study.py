@@ -95,16 +95,24 @@ def test_the_mujoco_floor_stage_plans_dops_three_halfcheetah_seeds_with_a_floor(
     assert "--controller l=0.002 actor_floor=0.5" in command
 
 
-def test_the_mpe_floor_stage_plans_the_defaults_mpe_runs_with_and_without_a_floor(tmp_path):
+def test_the_mpe_floor_stage_plans_the_default_with_and_without_a_floor_and_tuned_adam_beside(tmp_path):
     runs = planned("mpe_floor", tmp_path)
     scenarios = ("GoingTogether", "CooperativeNavigation", "PredatorPrey", "Clustering")
-    each = [[f"maddpg/sb3_adama-{name}-v0/adama_adam/seed_{seed}" for seed in range(5)] for name in scenarios]
-    assert runs == [run for five in each for run in five + five]  # per scenario: without, then with the floor
+    spread = [run for run in runs if run.startswith("maddpg/mpe2.simple_spread")]
+    assert len(spread) == 15 and {run.split("/")[1] for run in spread} == {spread[0].split("/")[1]}
+    tasks = [f"sb3_adama-{name}-v0" for name in scenarios] + [spread[0].split("/")[1]]
+    each = [[f"maddpg/{task}/adama_adam/seed_{seed}" for seed in range(5)] for task in tasks]
+    tuned = [f"maddpg/{task}/adam_fixed/seed_{seed}" for task in tasks for seed in range(5)]
+    assert runs == [run for five in each for run in five + five] + tuned  # without, with the floor; then tuned Adam
+    echo = tmp_path / "echo"  # prints each command the stage runs; the stage's `python -c` probes run as they are
+    echo.write_text(f'#!/usr/bin/env bash\nif [ "$1" = -c ]; then exec {sys.executable} "$@"; fi\necho "$@"\n')
+    echo.chmod(0o755)
     command = subprocess.run(
-        ["bash", "-c", f'PY="echo" STUDY_OUT={tmp_path} bash {SCRIPT} mpe_floor'],
-        cwd=ROOT, capture_output=True, text=True, timeout=60,
+        ["bash", str(SCRIPT), "mpe_floor"], cwd=ROOT, capture_output=True, text=True, timeout=60,
+        env={**os.environ, "PY": str(echo), "STUDY_OUT": str(tmp_path)},
     ).stdout.splitlines()  # fmt: skip
     lines = [line for line in command if "experiments run" in line]
-    assert len(lines) == 8
-    assert all("actor_floor" not in line and line.endswith("/mpe_floor_base") for line in lines[::2])
-    assert all("--controller actor_floor=0.5" in line and line.endswith("/mpe_floor") for line in lines[1::2])
+    assert len(lines) == 15
+    assert all("actor_floor" not in line and line.endswith("/mpe_floor_base") for line in lines[:10:2])
+    assert all("--controller actor_floor=0.5" in line and line.endswith("/mpe_floor") for line in lines[1:10:2])
+    assert all("study_adam.yml" in line and line.endswith("/mpe_floor_adam") for line in lines[10:])

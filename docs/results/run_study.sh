@@ -16,7 +16,7 @@
 #   bash docs/results/run_study.sh mujoco      # HalfCheetah 2x3 and Ant 4x2: MADDPG and DOP x AdaMa, SGD, RMSprop
 #   bash docs/results/run_study.sh mujoco_learn  # the learning configs (zoo_configs/*_mujoco.yml), 3e5 steps, 3 seeds
 #   bash docs/results/run_study.sh mujoco_floor  # DOP's default in HalfCheetah with a floor on each actor's share
-#   bash docs/results/run_study.sh mpe_floor   # the same floor on MADDPG's default in the MPE tasks, with and without, 5 seeds
+#   bash docs/results/run_study.sh mpe_floor   # the same floor on MADDPG's default in the MPE tasks, with, without, and tuned Adam
 #   bash docs/results/run_study.sh ant_state_actors  # a diagnostic: the 4x2 Ant default with actors that read the state
 #   bash docs/results/run_study.sh mujoco_long  # one seed of the default on to 1e6 steps per robot
 #   bash docs/results/run_study.sh fig9        # Figure 9 at the learning configs' setting, 1e5 steps, 2 seeds
@@ -146,14 +146,23 @@ mujoco_floor)
     ;;
 mpe_floor)
     # Issue 16: would the floor (AdaMa(actor_floor=0.5)) cost anything as MADDPG's default, where no actor starves?
-    # The mpe stage's adama_adam (the default, 4 scenarios) with and without the floor, 5 seeds each, both here:
-    # a seed trained again on another machine is another sample of it (the mpe stage's runs were trained on the
-    # first machine), so the default is trained again beside the floored runs, seed for seed.
-    for env in gt cn pp cl; do
-        common=(--env "$env" --conf-file "$CONF" --methods adama_adam --seeds 5 $(budget "$env") "${NENVS[@]}"
-                --hyperparams "$EXPLORE" --no-save-model --no-progress-bar --workers "${WORKERS:-1}")
-        $PY -m sb3_adama.experiments run "${common[@]}" --output "$OUT/mpe_floor_base"
-        $PY -m sb3_adama.experiments run "${common[@]}" --controller actor_floor=0.5 --output "$OUT/mpe_floor"
+    # The mpe stage's adama_adam (the default) with and without the floor, 5 seeds each, both here, in the four
+    # scenarios and mpe2's simple spread: a seed trained again on another machine is another sample of it (the mpe
+    # stage's runs were trained on the first machine), so the default is trained again beside the floored runs.
+    # Then the strongest baseline beside them, on the same machine: grid-tuned Adam at each task's best pair
+    # (adam_grid's, in $ADAM_CONF), 5 seeds, in the four scenarios and mpe2's simple spread.
+    for env in gt cn pp cl "$SPREAD"; do
+        common=(--env "$env" --seeds 5 $(budget "$env") "${NENVS[@]}" --hyperparams "$EXPLORE" --no-save-model
+                --no-progress-bar --workers "${WORKERS:-1}")
+        $PY -m sb3_adama.experiments run "${common[@]}" --conf-file "$CONF" --methods adama_adam \
+            --output "$OUT/mpe_floor_base"
+        $PY -m sb3_adama.experiments run "${common[@]}" --conf-file "$CONF" --methods adama_adam \
+            --controller actor_floor=0.5 --output "$OUT/mpe_floor"
+    done
+    for env in gt cn pp cl "$SPREAD"; do
+        $PY -m sb3_adama.experiments run --env "$env" --seeds 5 $(budget "$env") "${NENVS[@]}" --hyperparams "$EXPLORE" \
+            --no-save-model --no-progress-bar --workers "${WORKERS:-1}" --conf-file "$ADAM_CONF" --methods adam_fixed \
+            --output "$OUT/mpe_floor_adam"
     done
     ;;
 ant_state_actors)
