@@ -294,8 +294,10 @@ def table2_kwargs(algo: str, env_id: str, optimizer: str = "adama") -> dict[str,
     from sb3_adama.experiments.config import controller_settings
 
     kwargs["lr_controller"] = "fixed"
-    # Table 2's rates as they are, l_c = l_a_i = l: the configs' `fixed` settings (||l_a|| = l sqrt(N)).
+    # Table 2's rates as they are, l_c = l_a_i = l: the configs' `fixed` settings (||l_a|| = l sqrt(N)), which
+    # leave no rate to a budget (a learning_rate beside them would not be used: the constructor says so).
     kwargs["lr_controller_kwargs"] = dict(controller_settings(_zoo_entry(algo, env_id), "fixed"))
+    del kwargs["learning_rate"]
     kwargs["policy_kwargs"]["optimizer_class"] = th.optim.SGD if optimizer == "sgd" else th.optim.RMSprop
     return kwargs
 
