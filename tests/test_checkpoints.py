@@ -13,7 +13,7 @@ import time
 import numpy as np
 import pytest
 import torch as th
-from toy_envs import installed_simple_spread
+from toy_envs import installed_simple_spread, without_actor_floor
 
 from sb3_adama import MADDPG
 from sb3_adama.envs.registry import resolve_env_id
@@ -213,6 +213,20 @@ def test_a_run_continued_after_its_config_was_cut_short_gets_it_back(straight, t
     assert "continuing from" in capsys.readouterr().err
     assert_same(spec, reference)
     assert json.loads((spec.path / "config.json").read_text())["settings"] == spec.settings()
+
+
+def test_a_checkpoint_recorded_before_the_floor_became_the_default_continues(straight, tmp_path, capsys):
+    # The study's checkpointed runs of method adama_adam were recorded without an actor_floor (its default was 0):
+    # they continue, bit for bit, where reading the missing floor as the new default would start them again.
+    env, reference = straight
+    spec = interrupted(env, tmp_path, steps=budget(env)["timesteps"] * 3 // 4)
+    for name in ("config.json", "checkpoint/state.json", "checkpoint.prev/state.json"):
+        record = json.loads((spec.path / name).read_text())
+        (spec.path / name).write_text(json.dumps({**record, "settings": without_actor_floor(record["settings"])}))
+    run_one(spec)
+    err = capsys.readouterr().err
+    assert "continuing from" in err and "cannot be used" not in err
+    assert_same(spec, reference)
 
 
 def test_checkpoints_keep_at_most_two_and_only_the_filled_buffer(tmp_path):

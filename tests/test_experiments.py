@@ -13,7 +13,7 @@ import time
 import numpy as np
 import pytest
 import torch as th
-from toy_envs import installed_simple_spread
+from toy_envs import installed_simple_spread, without_actor_floor
 
 from sb3_adama import AdaMa, FixedLR
 from sb3_adama.experiments import METHODS, plan_runs, run_experiments
@@ -46,6 +46,7 @@ def test_methods_follow_section_4_1(tmp_path):
     # "Except AdaGrad, all other methods use SGD optimizer without momentum"; RMSprop and the Adam baselines aside.
     assert optimizers.pop("adagrad") is th.optim.Adagrad and optimizers.pop("rmsprop") is th.optim.RMSprop
     assert optimizers.pop("adam") is th.optim.Adam and optimizers.pop("adama_adam") is th.optim.Adam
+    assert optimizers.pop("adama_adam_floor") is th.optim.Adam
     assert optimizers.pop("adam_fixed") is th.optim.Adam
     for balance in ("tracking", "relative", "rank", "share"):  # the balances without m, on Adam and on SGD
         assert optimizers.pop(f"adama_adam_{balance}") is th.optim.Adam
@@ -66,6 +67,11 @@ def test_methods_follow_section_4_1(tmp_path):
     assert not controllers["adaptive_magnitude"].adapt_direction and controllers["adaptive_magnitude"].m == 10
     np.testing.assert_allclose([controllers["adam"].critic_lr, *controllers["adam"].actor_lrs], [0.01] * 3)
     assert controllers["adama_adam"].auto_m and controllers["adama_adam"].l == 2e-2
+    # The paper's AdaMa and its direction ablations keep eq. (1) as written; the package's default floors it.
+    paper = ("adama", "adama_2nd", "adama_lookahead", "adaptive_direction", "adaptive_direction_2nd", "adama_adam")
+    assert all(controllers[name].actor_floor == 0 for name in paper)
+    default = controllers["adama_adam_floor"]
+    assert (default.actor_floor, default.l, default.auto_m) == (0.5, 2e-2, True)
 
 
 def test_a_run_is_reproducible_from_its_seed_and_evaluates_from_the_same_states(tmp_path):
@@ -428,6 +434,25 @@ def test_an_unfinished_run_of_other_settings_is_refused_and_its_checkpoint_kept(
             "--eval-episodes", "4", "--output", str(tmp_path), "--dry-run", "--hyperparams"]  # fmt: skip
     assert main([*argv, *(f"{key}={value}" for key, value in FAST.items())]) == 0
     assert re.search(r"^refused maddpg/\S+ +\(300 steps, begun with other .*timesteps", capsys.readouterr().out, re.M)
+
+
+def test_runs_recorded_before_the_floor_became_the_default_are_still_the_same_runs(tmp_path):
+    # The study's runs of eq. (1) as written (method adama_adam, the default it measured) were recorded without an
+    # actor_floor, when its default was 0: finished ones stay finished, where a floored run in the same folder is
+    # refused as another run (tests/test_checkpoints.py: their checkpoints continue).
+    done_dir = tmp_path
+    (done,) = plan(done_dir, methods=("adama_adam",))
+    assert done.settings()["model_kwargs"]["lr_controller_kwargs"]["actor_floor"] == 0.0  # written out, as 0
+    run_experiments([done], done_dir, workers=1, progress_bar=False)
+    config = json.loads((done.path / "config.json").read_text())
+    (done.path / "config.json").write_text(json.dumps({**config, "settings": without_actor_floor(config["settings"])}))
+    stamp = (done.path / "done.json").stat().st_mtime_ns
+    run_experiments(plan(done_dir, methods=("adama_adam",)), done_dir, workers=1, progress_bar=False)
+    assert (done.path / "done.json").stat().st_mtime_ns == stamp
+    floored = plan(done_dir, methods=("adama_adam",), controller_overrides={"actor_floor": 0.5})
+    with pytest.raises(ValueError, match=r"finished run\(s\) were trained with other settings.*model_kwargs"):
+        run_experiments(floored, done_dir, workers=1, progress_bar=False)
+
 
 
 def test_a_budget_that_ends_before_learning_starts_is_warned_about(tmp_path, capsys):

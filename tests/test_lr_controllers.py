@@ -7,10 +7,12 @@ import cloudpickle
 import numpy as np
 import pytest
 
-from sb3_adama.common.lr_controllers import AdaMa, FixedLR, LRController, make_lr_controller
+from sb3_adama.common.lr_controllers import DEFAULT_ACTOR_FLOOR, AdaMa, FixedLR, LRController, make_lr_controller
 
 
 def _adama(n_agents: int = 2, **kwargs) -> AdaMa:
+    # The paper's eq. (1) as written (actor_floor=0) unless a test says otherwise.
+    kwargs.setdefault("actor_floor", 0.0 if kwargs.get("adapt_direction", True) else None)
     controller = AdaMa(**{"l": 0.1, "m": 2.0, "alpha": 0.5, "epsilon": 0.1, **kwargs})
     controller.setup(n_agents)
     return controller
@@ -252,7 +254,23 @@ def test_actor_floor_keeps_every_actor_learning_without_compounding(floor: float
         expected = _direction((1 - floor) * _direction(paper.actor_lrs) + floor * even)
         np.testing.assert_allclose(share, expected, rtol=1e-9)
     assert paper.actor_lrs[1] / paper.actor_lr_norm < 1e-3  # starved under the paper's rule
-    assert "actor_floor" in repr(floored) and "actor_floor" not in repr(paper)
+    assert f"actor_floor={floor!r}" in repr(floored) and "actor_floor=0.0" in repr(paper)
+
+
+def test_the_default_floor_is_half_the_even_share_and_zero_without_a_direction() -> None:
+    # A user who leaves actor_floor out gets the floor (the paper's eq. (1) is actor_floor=0, said in repr); the
+    # ablation without direction adaptation has every actor at the even share already, so no floor there.
+    assert AdaMa().actor_floor == DEFAULT_ACTOR_FLOOR == 0.5
+    assert make_lr_controller("adama", None, 0.02).actor_floor == 0.5
+    assert AdaMa(adapt_direction=False).actor_floor == 0.0
+    assert make_lr_controller("adaptive_magnitude", None, 0.02).actor_floor == 0.0
+    d = np.array([1.0, 1e-4])  # one actor's contribution far below the other's
+    default, paper = _adama(actor_floor=None, alpha=0.9), _adama(alpha=0.9)
+    for _ in range(300):
+        default.step(1.0, d)
+        paper.step(1.0, d)
+    assert default.actor_lrs.min() / default.actor_lr_norm >= 0.5 / math.sqrt(2) - 1e-12
+    assert paper.actor_lrs.min() / paper.actor_lr_norm < 1e-3
 
 
 def test_actor_floor_of_a_controller_saved_without_one_is_zero() -> None:

@@ -1,6 +1,7 @@
 import subprocess
 import sys
 import textwrap
+import warnings
 
 import gymnasium as gym
 import numpy as np
@@ -186,13 +187,16 @@ def test_table2_values_and_baseline_rates():
         for env_id, m in ((HALFCHEETAH, m_halfcheetah), (ANT, m_ant)):
             entry = TABLE2[algo][env_id]
             assert entry["learning_rate"] == rate
-            assert entry["lr_controller_kwargs"] == dict(m=m, alpha=0.99, epsilon=0.05)
+            assert entry["lr_controller_kwargs"] == dict(m=m, alpha=0.99, epsilon=0.05, actor_floor=0.0)  # eq. (1)
             assert (entry["gamma"], entry["batch_size"], entry["buffer_size"]) == (0.96, 1024, 1_000_000)
             assert (entry["tau"], entry["target_update_interval"]) == (0.02, 1)  # Polyak ratio 0.98
             assert (entry["exploration_final_eps"], entry["exploration_episodes"]) == (0.05, 1000)
             assert entry["train_freq"] == (1, "episode") and entry["gradient_steps"] == 1
-    # The baselines run Table 2's rates as they are: l_c = l_a_i = l for every actor.
-    model = DOP("MlpPolicy", ANT, **{**table2_kwargs("dop", ANT, "sgd"), "buffer_size": 1_000})
+    # The baselines run Table 2's rates as they are: l_c = l_a_i = l for every actor, with no budget beside them
+    # that the constructor would warn goes unused.
+    with warnings.catch_warnings():
+        warnings.filterwarnings("error", message="learning_rate=")
+        model = DOP("MlpPolicy", ANT, **{**table2_kwargs("dop", ANT, "sgd"), "buffer_size": 1_000})
     assert model.lr_controller.critic_lr == pytest.approx(1e-4)
     np.testing.assert_allclose(model.lr_controller.actor_lrs, [1e-4] * 4)
     # table2_kwargs hands out copies.

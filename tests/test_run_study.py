@@ -46,7 +46,8 @@ def test_the_mujoco_learn_stage_plans_its_runs(tmp_path):
 
 def test_the_mujoco_long_stage_plans_one_default_run_per_robot(tmp_path):
     long = planned("mujoco_long", tmp_path)
-    assert long == [f"maddpg/sb3_adama-{robot}/adama_adam/seed_0" for robot in ("HalfCheetah-2x3-v0", "Ant-4x2-v0")]
+    robots = ("HalfCheetah-2x3-v0", "Ant-4x2-v0")
+    assert long == [f"maddpg/sb3_adama-{robot}/adama_adam_floor/seed_0" for robot in robots]  # the default, floored
 
 
 def test_the_figure_9_stage_with_mujoco_learn_covers_five_methods_of_two_algorithms_in_two_robots(tmp_path):

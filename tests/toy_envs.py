@@ -140,3 +140,10 @@ class InfoReusingEnv(ToyTeamEnv):
         obs, rewards, terminations, truncations, _ = super().step(actions)
         self._shared["counter"] += 1
         return obs, rewards, terminations, truncations, self._infos
+
+
+def without_actor_floor(settings: dict) -> dict:
+    """A run's settings as recorded before AdaMa's default became the floor: actor_floor left out (it was 0)."""
+    kwargs = dict(settings["model_kwargs"]["lr_controller_kwargs"])
+    del kwargs["actor_floor"]
+    return {**settings, "model_kwargs": {**settings["model_kwargs"], "lr_controller_kwargs": kwargs}}

@@ -179,13 +179,14 @@ ant_state_actors)
         optimizer_class=th.optim.Adam, n_critics=2, agent_layout=$layout)"
     ;;
 mujoco_long)
-    # Issue 16: one seed of the default run (MADDPG, AdaMa on Adam, l = 2e-3) on to 1e6 env steps per robot, where
-    # the curve goes; a checkpoint every 5e4 steps, so that the run (6 to 8 hours of one core) resumes.
+    # Issue 16: one seed of the default run (MADDPG, AdaMa on Adam with its actor floor 0.5, l = 2e-3) on to 1e6
+    # env steps per robot, where the curve goes; a checkpoint every 5e4 steps, so that the run (6 to 8 hours of one
+    # core) resumes.
     for env in sb3_adama/HalfCheetah-2x3-v0 sb3_adama/Ant-4x2-v0; do
         $PY -m sb3_adama.experiments run --algo maddpg --conf-file zoo_configs/maddpg_mujoco.yml --env "$env" \
             --seeds 1 --timesteps 1000000 --eval-freq 20000 --eval-episodes 10 --checkpoint-freq 50000 \
             --output "$OUT/mujoco_long" --no-save-model --no-progress-bar --workers 1 \
-            --methods adama_adam --controller l=0.002
+            --methods adama_adam_floor --controller l=0.002
     done
     ;;
 fig9)

@@ -23,6 +23,9 @@ ORDERS = (1, 2, "lookahead")
 DIRECTIONS = ("optimizer", "gradient")
 # How the budget l is split between the critic and the actors (see AdaMa's ``balance``).
 BALANCES = ("eq2", "tracking", "relative", "rank", "share")
+# AdaMa's floor on each actor's share of ||l_a|| unless told otherwise (beyond the paper, whose eq. (1) is 0): every
+# actor keeps at least half its even share, 0.5 / sqrt(N) (docs/RESULTS.md, "A floor on each actor's share").
+DEFAULT_ACTOR_FLOOR = 0.5
 # The balances without m that compare the critic's contribution with the actors' own (they need d).
 _BALANCES_WITH_ACTORS = ("relative", "share")
 
@@ -269,8 +272,10 @@ class AdaMa(LRController):
     :param actor_floor: a floor on each actor's share of ``||l_a||`` (beyond the paper), in [0, 1]: the rates used are
         ``η unit((1 - f) u + f / sqrt(N))``, with ``u`` eq. (1)'s (or (3)'s) direction, so that every actor's share
         ``l_a_i / ||l_a||`` is at least ``f / sqrt(N)`` (``f = 1``: the even split). ``u`` itself follows eq. (1)
-        unfloored from step to step (the floor does not compound). 0, the default, is the paper's eq. (1), under
-        which an actor whose contribution stays far below the others' gets a share near 0 and stops learning.
+        unfloored from step to step (the floor does not compound). 0 is the paper's eq. (1), under which an actor
+        whose contribution stays far below the others' gets a share near 0 and stops learning (measured in DOP's
+        HalfCheetah and MADDPG's predator-prey runs: ``docs/RESULTS.md``). None, the default, is
+        ``DEFAULT_ACTOR_FLOOR`` (0.5) where the direction adapts, and 0 with ``adapt_direction=False``.
     """
 
     def __init__(
@@ -289,10 +294,13 @@ class AdaMa(LRController):
         balance: str = "eq2",
         scale_beta: float = 0.99,
         rank_window: int = 100,
-        actor_floor: float = 0.0,
+        actor_floor: float | None = None,
     ) -> None:
         super().__init__()
         self.l = _positive_float("l", l)
+        if actor_floor is None:
+            directs = isinstance(adapt_direction, (bool, np.bool_)) and bool(adapt_direction)
+            actor_floor = DEFAULT_ACTOR_FLOOR if directs else 0.0
         if not _is_real_number(actor_floor) or not 0 <= actor_floor <= 1:
             raise ValueError(
                 f"actor_floor must be in [0, 1] (each actor's share of ||l_a|| at least actor_floor / sqrt(N); 0: the "
@@ -513,7 +521,7 @@ class AdaMa(LRController):
             text += f"order={self.order!r}"
         if not self.adapt_direction:
             text += ", adapt_direction=False"
-        if self.actor_floor > 0:
+        if self.adapt_direction:  # 0 (the paper's eq. (1)) included: the default is DEFAULT_ACTOR_FLOOR
             text += f", actor_floor={self.actor_floor!r}"
         if not self.adapt_magnitude:
             text += (

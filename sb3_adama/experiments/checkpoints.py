@@ -39,6 +39,7 @@ import numpy as np
 from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 
+from sb3_adama.common.lr_controllers import settings_by_alias
 from sb3_adama.version import __version__
 
 # Bumped whenever what a checkpoint holds, or how, changes: older checkpoints are then refused (the run starts again).
@@ -209,6 +210,29 @@ def write_checkpoint(run_dir: pathlib.Path, model: Any, env: VecEnv, record: dic
     tmp.rename(current)
 
 
+def with_actor_floor(settings: Any, missing: float) -> Any:
+    """
+    A run's settings with AdaMa's ``actor_floor`` written out where its ``lr_controller_kwargs`` leave it to the
+    default, as ``missing``: the current default for the settings of a run to train (so that what defines it is
+    recorded), 0 for settings recorded without one (they were recorded while eq. (1) as written was the default).
+    A controller whose direction does not adapt has no floor: 0 either way. Other settings are returned as they are.
+    """
+    model = settings.get("model_kwargs") if isinstance(settings, dict) else None
+    alias = model.get("lr_controller", "adama") if isinstance(model, dict) else None
+    if not isinstance(alias, str) or alias.lower() not in ("adama", "adaptive_direction", "adaptive_magnitude"):
+        return settings
+    alias = alias.lower()
+    kwargs = model.get("lr_controller_kwargs") or {}
+    by_alias = settings_by_alias(kwargs) if isinstance(kwargs, dict) else None
+    own = by_alias.get(alias) if by_alias is not None else kwargs
+    if not isinstance(own, dict) or "actor_floor" in own:
+        return settings
+    no_direction = alias == "adaptive_magnitude" or own.get("adapt_direction") is False
+    own = {**own, "actor_floor": 0.0 if no_direction else missing}
+    kwargs = {**kwargs, alias: own} if by_alias is not None else own
+    return {**settings, "model_kwargs": {**model, "lr_controller_kwargs": kwargs}}
+
+
 def differing_keys(stored: dict[str, Any], current: dict[str, Any]) -> list[str]:
     """The keys of two run settings whose values differ, one missing from either side included, sorted."""
     return sorted(key for key in set(stored) | set(current) if stored.get(key) != current.get(key))
@@ -232,8 +256,9 @@ def check_checkpoint(path: pathlib.Path, settings: Any = None, check_settings: b
             f"it has checkpoint format {state.get('format')!r} (sb3-adama {state.get('sb3_adama')}), this version "
             f"of sb3-adama reads formats {CHECKPOINT_FORMAT} and {PORTABLE_FORMAT}"
         )
-    if check_settings and state.get("settings") != settings:
-        keys = differing_keys(state.get("settings") or {}, settings or {})
+    recorded = with_actor_floor(state.get("settings"), 0.0)
+    if check_settings and recorded != settings:
+        keys = differing_keys(recorded or {}, settings or {})
         raise ValueError(f"it was written with other settings ({', '.join(keys)})")
     needed = ("model.zip", "env.pkl", "actions.npz" if state["format"] == PORTABLE_FORMAT else "buffer.npz")
     files = state.get("files", {})

@@ -30,6 +30,7 @@ from concurrent.futures.process import BrokenProcessPool
 from typing import Any
 
 from sb3_adama.common.utils import optional_import
+from sb3_adama.experiments.checkpoints import with_actor_floor
 from sb3_adama.experiments.config import env_tag
 from sb3_adama.experiments.processes import available_cores, sigterm_as_interrupt, worker_pool
 from sb3_adama.experiments.runner import run_one
@@ -284,8 +285,8 @@ def open_study(search: GridSearch, heartbeat: bool = True) -> Any:
     stored = study.user_attrs.get("sb3_adama_grid")
     if stored is None:
         study.set_user_attr("sb3_adama_grid", json.dumps(settings))
-    elif json.loads(stored) != settings:
-        before = json.loads(stored)
+    elif with_actor_floor(json.loads(stored), 0.0) != settings:
+        before = with_actor_floor(json.loads(stored), 0.0)  # recorded without one: eq. (1) as written
         keys = sorted(key for key in set(before) | set(settings) if before.get(key) != settings.get(key))
         raise ValueError(
             f"The study {search.study_name!r} in {search.storage} is a grid search with other settings "

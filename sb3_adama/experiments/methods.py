@@ -69,7 +69,7 @@ METHODS: dict[str, Method] = {
             "adama",
             "AdaMa",
             "adama",
-            {"order": 1},
+            {"order": 1, "actor_floor": 0.0},
             "SGD",
             description="eq. (2) for l_c and ||l_a||, then eq. (1) for the direction of l_a; SGD.",
         ),
@@ -77,7 +77,7 @@ METHODS: dict[str, Method] = {
             "adama_2nd",
             "AdaMa (2nd order)",
             "adama",
-            {"order": 2},
+            {"order": 2, "actor_floor": 0.0},
             "SGD",
             description="AdaMa with eq. (3), the second-order actor contributions; SGD. With a ReLU critic "
             "(the paper's) its Hessian term is zero and it equals AdaMa.",
@@ -86,7 +86,7 @@ METHODS: dict[str, Method] = {
             "adama_lookahead",
             "AdaMa (lookahead)",
             "adama",
-            {"order": "lookahead"},
+            {"order": "lookahead", "actor_floor": 0.0},
             "SGD",
             description="AdaMa whose actor contributions differentiate the critic at the actors' linearised "
             "next actions (beyond the paper); SGD.",
@@ -103,7 +103,7 @@ METHODS: dict[str, Method] = {
             "adaptive_direction",
             "Adaptive l_a direction",
             "adaptive_direction",
-            {"order": 1},
+            {"order": 1, "actor_floor": 0.0},
             "SGD",
             description="Fixed lr's l_c and ||l_a||, the direction of l_a by eq. (1); SGD.",
         ),
@@ -111,7 +111,7 @@ METHODS: dict[str, Method] = {
             "adaptive_direction_2nd",
             "Adaptive l_a direction (2nd)",
             "adaptive_direction",
-            {"order": 2},
+            {"order": 2, "actor_floor": 0.0},
             "SGD",
             description="Fixed lr's l_c and ||l_a||, the direction of l_a by eq. (3); SGD.",
         ),
@@ -119,7 +119,7 @@ METHODS: dict[str, Method] = {
             "adaptive_direction_lookahead",
             "Adaptive l_a direction (lookahead)",
             "adaptive_direction",
-            {"order": "lookahead"},
+            {"order": "lookahead", "actor_floor": 0.0},
             "SGD",
             description="Fixed lr's l_c and ||l_a||, the direction of l_a from lookahead contributions; SGD.",
         ),
@@ -177,10 +177,20 @@ METHODS: dict[str, Method] = {
             "adama_adam",
             "AdaMa on Adam",
             "adama",
-            {"l": 2e-2, "m": "auto"},
+            {"l": 2e-2, "m": "auto", "actor_floor": 0.0},
             "Adam",
-            description="Adam whose rates AdaMa sets from optimizer-aware contributions, MADDPG's default "
-            "(l = 0.02, m chosen from the first 100 updates).",
+            description="Adam whose rates AdaMa sets from optimizer-aware contributions (l = 0.02, m chosen from "
+            "the first 100 updates), eq. (1) without a floor: MADDPG's default before its actor_floor, the runs the "
+            "study calls the default.",
+        ),
+        Method(
+            "adama_adam_floor",
+            "AdaMa on Adam (actor floor 0.5)",
+            "adama",
+            {"l": 2e-2, "m": "auto", "actor_floor": 0.5},
+            "Adam",
+            description="adama_adam with every actor's share of ||l_a|| at least 0.5 / sqrt(N): MADDPG's and DOP's "
+            "default controller.",
         ),
     )
 }
@@ -193,7 +203,7 @@ for _balance, _label in _BALANCE_LABELS.items():
         f"adama_{_balance}",
         f"AdaMa ({_label})",
         "adama",
-        {"order": 1, "balance": _balance, "m": None},
+        {"order": 1, "balance": _balance, "m": None, "actor_floor": 0.0},
         "SGD",
         description=f"AdaMa with balance={_balance!r} instead of eq. (2)'s m, then eq. (1); SGD.",
     )
@@ -201,7 +211,7 @@ for _balance, _label in _BALANCE_LABELS.items():
         f"adama_adam_{_balance}",
         f"AdaMa on Adam ({_label})",
         "adama",
-        {"l": 2e-2, "balance": _balance, "m": None},
+        {"l": 2e-2, "balance": _balance, "m": None, "actor_floor": 0.0},
         "Adam",
         description=f"AdaMa on Adam (l = 0.02) with balance={_balance!r} instead of eq. (2)'s m.",
     )

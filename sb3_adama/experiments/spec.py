@@ -14,9 +14,10 @@ from typing import Any
 
 import numpy as np
 
+from sb3_adama.common.lr_controllers import DEFAULT_ACTOR_FLOOR
 from sb3_adama.envs.registry import env_tag, make_env
 from sb3_adama.experiments.checkpoints import NAMES as CHECKPOINT_NAMES
-from sb3_adama.experiments.checkpoints import differing_keys
+from sb3_adama.experiments.checkpoints import differing_keys, with_actor_floor
 from sb3_adama.experiments.methods import get_method
 
 # Env steps between two checkpoints of a run (a MuJoCo run of 3e5 steps at ~100 steps/s: one every ~8 minutes).
@@ -83,7 +84,7 @@ class RunSpec:
 
     def settings(self) -> dict[str, Any]:
         """What defines the run's results (not where it runs or what it saves), as JSON values."""
-        return jsonable(
+        settings = jsonable(
             {
                 "algo": self.algo,
                 "env": self.env_id,
@@ -97,6 +98,7 @@ class RunSpec:
                 "model_kwargs": self.constructor_kwargs(),
             }
         )
+        return with_actor_floor(settings, DEFAULT_ACTOR_FLOOR)  # the default, written out
 
     def is_done(self) -> bool:
         return (self.path / "done.json").is_file()
@@ -123,7 +125,8 @@ def _stored_settings(path: pathlib.Path) -> dict[str, Any] | None:
         stored = json.loads(path.read_text())["settings"]
     except (OSError, ValueError, KeyError, TypeError):
         return None
-    return stored if isinstance(stored, dict) else None
+    # Recorded without an actor_floor: recorded while AdaMa's default was eq. (1) as written.
+    return with_actor_floor(stored, 0.0) if isinstance(stored, dict) else None
 
 
 def config_settings(run_dir: pathlib.Path) -> dict[str, Any] | None:

@@ -4,7 +4,8 @@
 #   python -m sb3_adama.zoo train --algo dop --env sb3_adama/HalfCheetah-2x3-v0 --conf-file zoo_configs/dop.yml
 #
 # Needs the `mujoco` extra. Every entry trains AdaMa on SGD; lr_controller_kwargs holds every controller's settings
-# keyed by alias (see zoo_configs/maddpg.yml), so `-params lr_controller:"'fixed'"` trains the SGD baseline.
+# keyed by alias (see zoo_configs/maddpg.yml), so `-params lr_controller:"'fixed'"` trains the SGD baseline;
+# actor_floor: 0.0 is the paper's eq. (1) as written (the package's AdaMa keeps each actor's share at least 0.5 / sqrt(N)).
 # The l of eq. (2) is lr_controller_kwargs' `l` (a number in `learning_rate` is read as l too; a lin_ schedule is not).
 # Not in the paper, chosen here: n_timesteps (2e6 steps) and learning_starts (one batch before the first update).
 
@@ -27,7 +28,7 @@ sb3_adama/HalfCheetah-2x3-v0:
   policy_kwargs: "dict(net_arch=[64, 64], activation_fn=nn.ReLU, optimizer_class=th.optim.SGD)"
   lr_controller: adama
   lr_controller_kwargs:
-    adama: &hc-adama {l: 1.0e-4, m: 1000, alpha: 0.99, epsilon: 0.05}
+    adama: &hc-adama {l: 1.0e-4, m: 1000, alpha: 0.99, epsilon: 0.05, actor_floor: 0.0}
     adaptive_magnitude: *hc-adama
     fixed: &hc-fixed {critic_lr: 1.0e-4, actor_lr_norm: 1.4142135623730951e-4}
     adaptive_direction: {<<: *hc-fixed, alpha: 0.99}
@@ -52,7 +53,7 @@ sb3_adama/Ant-4x2-v0:
   policy_kwargs: "dict(net_arch=[64, 64], activation_fn=nn.ReLU, optimizer_class=th.optim.SGD)"
   lr_controller: adama
   lr_controller_kwargs:
-    adama: &ant-adama {l: 1.0e-4, m: 100, alpha: 0.99, epsilon: 0.05}
+    adama: &ant-adama {l: 1.0e-4, m: 100, alpha: 0.99, epsilon: 0.05, actor_floor: 0.0}
     adaptive_magnitude: *ant-adama
     fixed: &ant-fixed {critic_lr: 1.0e-4, actor_lr_norm: 2.0e-4}
     adaptive_direction: {<<: *ant-fixed, alpha: 0.99}

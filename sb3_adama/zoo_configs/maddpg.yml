@@ -5,7 +5,8 @@
 #
 # Every entry trains AdaMa on SGD (lr_controller: adama). lr_controller_kwargs holds the settings of every
 # learning-rate controller, keyed by alias, so that changing lr_controller alone switches between the paper's methods:
-#   adama, adaptive_magnitude ("Adaptive l_c and ||l_a||"): the budget l, m, alpha, epsilon (eq. 2, eq. 1)
+#   adama, adaptive_magnitude ("Adaptive l_c and ||l_a||"): the budget l, m, alpha, epsilon (eq. 2, eq. 1), and
+#     actor_floor: 0.0, the paper's eq. (1) as written (the package's AdaMa keeps each actor's share at least 0.5 / sqrt(N))
 #   fixed ("Fixed lr"), adaptive_direction ("Adaptive l_a direction"): l_c and ||l_a||, each actor at ||l_a|| / sqrt(N)
 # e.g. `-params lr_controller:"'fixed'"` trains the Fixed-lr baseline with the rates of the paper's grid search.
 # `python -m sb3_adama.experiments run` reads the same entries for its methods (AdaGrad, RMSprop, 2nd order, ...).
@@ -33,7 +34,7 @@ sb3_adama/GoingTogether-v0:
   policy_kwargs: "dict(net_arch=[64, 64], activation_fn=nn.ReLU, optimizer_class=th.optim.SGD)"
   lr_controller: adama
   lr_controller_kwargs:
-    adama: &gt-adama {l: 1.0e-2, m: 10, alpha: 0.99, epsilon: 0.1}
+    adama: &gt-adama {l: 1.0e-2, m: 10, alpha: 0.99, epsilon: 0.1, actor_floor: 0.0}
     adaptive_magnitude: *gt-adama
     fixed: &gt-fixed {critic_lr: 8.0e-3, actor_lr_norm: 3.0e-3}  # Table 1's grid search
     adaptive_direction: {<<: *gt-fixed, alpha: 0.99}
@@ -58,7 +59,7 @@ sb3_adama/CooperativeNavigation-v0:
   policy_kwargs: "dict(net_arch=[64, 64], activation_fn=nn.ReLU, optimizer_class=th.optim.SGD)"
   lr_controller: adama
   lr_controller_kwargs:
-    adama: &cn-adama {l: 1.0e-2, m: 5, alpha: 0.99, epsilon: 0.1}
+    adama: &cn-adama {l: 1.0e-2, m: 5, alpha: 0.99, epsilon: 0.1, actor_floor: 0.0}
     adaptive_magnitude: *cn-adama
     fixed: &cn-fixed {critic_lr: 9.0e-3, actor_lr_norm: 2.0e-3}  # Table 1's grid search
     adaptive_direction: {<<: *cn-fixed, alpha: 0.99}
@@ -83,7 +84,7 @@ sb3_adama/PredatorPrey-v0:
   policy_kwargs: "dict(net_arch=[64, 64], activation_fn=nn.ReLU, optimizer_class=th.optim.SGD)"
   lr_controller: adama
   lr_controller_kwargs:
-    adama: &pp-adama {l: 1.0e-2, m: 50, alpha: 0.99, epsilon: 0.1}
+    adama: &pp-adama {l: 1.0e-2, m: 50, alpha: 0.99, epsilon: 0.1, actor_floor: 0.0}
     adaptive_magnitude: *pp-adama
     fixed: &pp-fixed {critic_lr: 7.0e-3, actor_lr_norm: 2.0e-3}  # Table 1's grid search
     adaptive_direction: {<<: *pp-fixed, alpha: 0.99}
@@ -108,7 +109,7 @@ sb3_adama/Clustering-v0:
   policy_kwargs: "dict(net_arch=[64, 64], activation_fn=nn.ReLU, optimizer_class=th.optim.SGD)"
   lr_controller: adama
   lr_controller_kwargs:
-    adama: &cl-adama {l: 1.0e-2, m: 80, alpha: 0.99, epsilon: 0.1}
+    adama: &cl-adama {l: 1.0e-2, m: 80, alpha: 0.99, epsilon: 0.1, actor_floor: 0.0}
     adaptive_magnitude: *cl-adama
     fixed: &cl-fixed {critic_lr: 8.0e-3, actor_lr_norm: 1.0e-3}  # Table 1's grid search
     adaptive_direction: {<<: *cl-fixed, alpha: 0.99}
@@ -133,7 +134,7 @@ sb3_adama/HalfCheetah-2x3-v0:
   policy_kwargs: "dict(net_arch=[64, 64], activation_fn=nn.ReLU, optimizer_class=th.optim.SGD)"
   lr_controller: adama
   lr_controller_kwargs:
-    adama: &hc-adama {l: 1.0e-3, m: 100, alpha: 0.99, epsilon: 0.05}
+    adama: &hc-adama {l: 1.0e-3, m: 100, alpha: 0.99, epsilon: 0.05, actor_floor: 0.0}
     adaptive_magnitude: *hc-adama
     fixed: &hc-fixed {critic_lr: 1.0e-3, actor_lr_norm: 1.4142135623730951e-3}
     adaptive_direction: {<<: *hc-fixed, alpha: 0.99}
@@ -158,7 +159,7 @@ sb3_adama/Ant-4x2-v0:
   policy_kwargs: "dict(net_arch=[64, 64], activation_fn=nn.ReLU, optimizer_class=th.optim.SGD)"
   lr_controller: adama
   lr_controller_kwargs:
-    adama: &ant-adama {l: 1.0e-3, m: 50, alpha: 0.99, epsilon: 0.05}
+    adama: &ant-adama {l: 1.0e-3, m: 50, alpha: 0.99, epsilon: 0.05, actor_floor: 0.0}
     adaptive_magnitude: *ant-adama
     fixed: &ant-fixed {critic_lr: 1.0e-3, actor_lr_norm: 2.0e-3}
     adaptive_direction: {<<: *ant-fixed, alpha: 0.99}
