@@ -376,6 +376,26 @@ collect)
         $PY docs/results/auto_m.py "$OUT/mujoco_learn" --methods adama_adam > "$TAB/mujoco_learn_rates.md"
         $PY docs/results/contributions.py "$OUT/mujoco_learn" --methods adama_adam > "$TAB/mujoco_learn_contributions.md"
     fi
+    # The floor on each actor's share (AdaMa's actor_floor, the default 0.5 since these runs): DOP's HalfCheetah seeds,
+    # and MADDPG's default in the MPE tasks with and without it, grid-tuned Adam beside them on the same machine.
+    if [ -d "$OUT/mujoco_floor" ]; then
+        $PY docs/results/eval_table.py "$OUT/mujoco_floor" --every 20000 > "$TAB/mujoco_floor.md"
+        $PY docs/results/directions.py "$OUT/mujoco_floor" --methods adama_adam > "$TAB/mujoco_floor_directions.md"
+    fi
+    if [ -f "$OUT/mpe_floor/summary.csv" ] && [ -f "$OUT/mpe_floor_base/summary.csv" ]; then
+        floor=("$OUT/mpe_floor_base" "$OUT/mpe_floor")
+        labels="AdaMa on Adam (actor_floor=0),AdaMa on Adam with actor_floor=0.5 (the default)"
+        [ -f "$OUT/mpe_floor_adam/summary.csv" ] && floor+=("$OUT/mpe_floor_adam") && labels+=",grid-tuned Adam"
+        $PY -m sb3_adama.experiments table "${floor[@]}" --labels "$labels" --digits 2 > "$TAB/mpe_floor.md"
+        $PY docs/results/directions.py "$OUT/mpe_floor_base" --methods adama_adam > "$TAB/mpe_floor_base_directions.md"
+        $PY docs/results/directions.py "$OUT/mpe_floor" --methods adama_adam > "$TAB/mpe_floor_directions.md"
+        if [ -f "$OUT/mpe_floor_adam/summary.csv" ] && [ -f "$OUT/mpe/summary.csv" ]; then
+            $PY docs/results/goal.py --candidate "the default (actor_floor=0.5)=$OUT/mpe_floor:adama_adam" \
+                --candidate "actor_floor=0 (the default before)=$OUT/mpe_floor_base:adama_adam" \
+                --baseline "grid-tuned Adam (this machine)=$OUT/mpe_floor_adam:adam_fixed" \
+                --baseline "grid-tuned SGD (the first machine)=$OUT/mpe:fixed" > "$TAB/goal_floor.md"
+        fi
+    fi
     # Figure 9 again: the fig9 stage's runs with mujoco_learn's as they stood at FIG9_STEPS (an error says which
     # run is short of it; a method not finished in both is a blank cell and a missing line).
     if [ -f "$OUT/fig9/summary.csv" ] && [ -f "$OUT/mujoco_learn/summary.csv" ]; then
