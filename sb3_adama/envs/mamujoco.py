@@ -317,8 +317,8 @@ def learning_kwargs(algo: str, env_id: str, controller: str = "adama") -> dict[s
 
     :param algo: ``"maddpg"`` or ``"dop"``
     :param env_id: ``"sb3_adama/HalfCheetah-2x3-v0"`` or ``"sb3_adama/Ant-4x2-v0"``
-    :param controller: ``"adama"``, the package's default controller (AdaMa steering Adam, l = 2e-3, ``m="auto"``),
-        or ``"fixed"``, Adam at 1e-3 for the critic and for each actor
+    :param controller: ``"adama"``, the package's default controller (AdaMa steering Adam, l = 2e-3, ``m="auto"``,
+        ``actor_floor=0.5``), or ``"fixed"``, Adam at 1e-3 for the critic and for each actor
     :return: a fresh dict (safe to modify); ``n_timesteps`` (the configs' 3e5) is not a constructor argument and is
         left out
     """

@@ -15,7 +15,10 @@
 # docs/RESULTS.md ("Multi-agent MuJoCo that learns") says what was measured.
 # One gradient step per env step is the cost: docs/BENCHMARKS.md ("Multi-agent MuJoCo throughput").
 # Every controller's settings are keyed by alias, as in zoo_configs/maddpg.yml: adama is the package's default
-# controller at l = 2e-3 (AdaMa steering Adam), fixed is Adam at 1e-3 for the critic and for each actor.
+# controller at l = 2e-3 (AdaMa steering Adam, each actor's share of ||l_a|| at least 0.5 / sqrt(N)), fixed is Adam
+# at 1e-3 for the critic and for each actor. The returns above were measured before that floor became part of the
+# default (actor_floor: 0, eq. (1) as written: the study's method adama_adam); add `actor_floor: 0.0` to adama's
+# settings for that controller.
 
 # 2-agent HalfCheetah (2x3); horizon 1000.
 sb3_adama/HalfCheetah-2x3-v0:
