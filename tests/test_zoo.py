@@ -62,6 +62,11 @@ def test_every_config_entry_builds_a_model(algo, env_id, tmp_path):
     assert model.batch_size == 1024
     assert model.policy_kwargs["net_arch"] == [64, 64] and model.policy_kwargs["activation_fn"] is th.nn.ReLU
     assert (controller.alpha, model.train_freq.frequency, model.gradient_steps) == (0.99, 1, 1)
+    # The paper's eq. (1) as written, not the package's default floor, in every method the entry switches between.
+    raw_controllers = entry(algo, env_id)["lr_controller_kwargs"]
+    assert controller.actor_floor == 0
+    for alias in ("adama", "adaptive_direction", "adaptive_magnitude"):
+        assert make_lr_controller(alias, raw_controllers, 1.0).actor_floor == 0
     if env_id in TABLE_1:
         horizon, gamma, buffer_size, critic_lr, actor_lr_norm, m = TABLE_1[env_id]
         raw = entry(algo, env_id)

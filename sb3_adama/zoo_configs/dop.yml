@@ -31,7 +31,7 @@ sb3_adama/HalfCheetah-2x3-v0:
     adama: &hc-adama {l: 1.0e-4, m: 1000, alpha: 0.99, epsilon: 0.05, actor_floor: 0.0}
     adaptive_magnitude: *hc-adama
     fixed: &hc-fixed {critic_lr: 1.0e-4, actor_lr_norm: 1.4142135623730951e-4}
-    adaptive_direction: {<<: *hc-fixed, alpha: 0.99}
+    adaptive_direction: {<<: *hc-fixed, alpha: 0.99, actor_floor: 0.0}
   callback: sb3_adama.common.callbacks.LearningRateLogger
 
 # Table 2 (multi-agent MuJoCo), 4-agent Ant (4x2); horizon T = 1000, MaMuJoCo's own.
@@ -56,5 +56,5 @@ sb3_adama/Ant-4x2-v0:
     adama: &ant-adama {l: 1.0e-4, m: 100, alpha: 0.99, epsilon: 0.05, actor_floor: 0.0}
     adaptive_magnitude: *ant-adama
     fixed: &ant-fixed {critic_lr: 1.0e-4, actor_lr_norm: 2.0e-4}
-    adaptive_direction: {<<: *ant-fixed, alpha: 0.99}
+    adaptive_direction: {<<: *ant-fixed, alpha: 0.99, actor_floor: 0.0}
   callback: sb3_adama.common.callbacks.LearningRateLogger

@@ -5,9 +5,10 @@
 #
 # Every entry trains AdaMa on SGD (lr_controller: adama). lr_controller_kwargs holds the settings of every
 # learning-rate controller, keyed by alias, so that changing lr_controller alone switches between the paper's methods:
-#   adama, adaptive_magnitude ("Adaptive l_c and ||l_a||"): the budget l, m, alpha, epsilon (eq. 2, eq. 1), and
-#     actor_floor: 0.0, the paper's eq. (1) as written (the package's AdaMa keeps each actor's share at least 0.5 / sqrt(N))
+#   adama, adaptive_magnitude ("Adaptive l_c and ||l_a||"): the budget l, m, alpha, epsilon (eq. 2, eq. 1)
 #   fixed ("Fixed lr"), adaptive_direction ("Adaptive l_a direction"): l_c and ||l_a||, each actor at ||l_a|| / sqrt(N)
+# and actor_floor: 0.0 wherever eq. (1) steers the actors: the paper's eq. (1) as written (the package's AdaMa
+# otherwise keeps each actor's share of ||l_a|| at least 0.5 / sqrt(N), its default).
 # e.g. `-params lr_controller:"'fixed'"` trains the Fixed-lr baseline with the rates of the paper's grid search.
 # `python -m sb3_adama.experiments run` reads the same entries for its methods (AdaGrad, RMSprop, 2nd order, ...).
 # The l of eq. (2) is lr_controller_kwargs' `l` (a number in `learning_rate` is read as l too; a lin_ schedule is not).
@@ -37,7 +38,7 @@ sb3_adama/GoingTogether-v0:
     adama: &gt-adama {l: 1.0e-2, m: 10, alpha: 0.99, epsilon: 0.1, actor_floor: 0.0}
     adaptive_magnitude: *gt-adama
     fixed: &gt-fixed {critic_lr: 8.0e-3, actor_lr_norm: 3.0e-3}  # Table 1's grid search
-    adaptive_direction: {<<: *gt-fixed, alpha: 0.99}
+    adaptive_direction: {<<: *gt-fixed, alpha: 0.99, actor_floor: 0.0}
   callback: sb3_adama.common.callbacks.LearningRateLogger
 
 # Table 1 (MPE), cooperative navigation (CN): 4 agents, 4 landmarks.
@@ -62,7 +63,7 @@ sb3_adama/CooperativeNavigation-v0:
     adama: &cn-adama {l: 1.0e-2, m: 5, alpha: 0.99, epsilon: 0.1, actor_floor: 0.0}
     adaptive_magnitude: *cn-adama
     fixed: &cn-fixed {critic_lr: 9.0e-3, actor_lr_norm: 2.0e-3}  # Table 1's grid search
-    adaptive_direction: {<<: *cn-fixed, alpha: 0.99}
+    adaptive_direction: {<<: *cn-fixed, alpha: 0.99, actor_floor: 0.0}
   callback: sb3_adama.common.callbacks.LearningRateLogger
 
 # Table 1 (MPE), predator-prey (PP): 4 predators chase a faster rule-based prey.
@@ -87,7 +88,7 @@ sb3_adama/PredatorPrey-v0:
     adama: &pp-adama {l: 1.0e-2, m: 50, alpha: 0.99, epsilon: 0.1, actor_floor: 0.0}
     adaptive_magnitude: *pp-adama
     fixed: &pp-fixed {critic_lr: 7.0e-3, actor_lr_norm: 2.0e-3}  # Table 1's grid search
-    adaptive_direction: {<<: *pp-fixed, alpha: 0.99}
+    adaptive_direction: {<<: *pp-fixed, alpha: 0.99, actor_floor: 0.0}
   callback: sb3_adama.common.callbacks.LearningRateLogger
 
 # Table 1 (MPE), clustering (CL): 8 agents gather around their moving centre.
@@ -112,7 +113,7 @@ sb3_adama/Clustering-v0:
     adama: &cl-adama {l: 1.0e-2, m: 80, alpha: 0.99, epsilon: 0.1, actor_floor: 0.0}
     adaptive_magnitude: *cl-adama
     fixed: &cl-fixed {critic_lr: 8.0e-3, actor_lr_norm: 1.0e-3}  # Table 1's grid search
-    adaptive_direction: {<<: *cl-fixed, alpha: 0.99}
+    adaptive_direction: {<<: *cl-fixed, alpha: 0.99, actor_floor: 0.0}
   callback: sb3_adama.common.callbacks.LearningRateLogger
 
 # Table 2 (multi-agent MuJoCo), 2-agent HalfCheetah (2x3); horizon T = 1000, MaMuJoCo's own. Needs the `mujoco` extra.
@@ -137,7 +138,7 @@ sb3_adama/HalfCheetah-2x3-v0:
     adama: &hc-adama {l: 1.0e-3, m: 100, alpha: 0.99, epsilon: 0.05, actor_floor: 0.0}
     adaptive_magnitude: *hc-adama
     fixed: &hc-fixed {critic_lr: 1.0e-3, actor_lr_norm: 1.4142135623730951e-3}
-    adaptive_direction: {<<: *hc-fixed, alpha: 0.99}
+    adaptive_direction: {<<: *hc-fixed, alpha: 0.99, actor_floor: 0.0}
   callback: sb3_adama.common.callbacks.LearningRateLogger
 
 # Table 2 (multi-agent MuJoCo), 4-agent Ant (4x2); horizon T = 1000, MaMuJoCo's own. Needs the `mujoco` extra.
@@ -162,5 +163,5 @@ sb3_adama/Ant-4x2-v0:
     adama: &ant-adama {l: 1.0e-3, m: 50, alpha: 0.99, epsilon: 0.05, actor_floor: 0.0}
     adaptive_magnitude: *ant-adama
     fixed: &ant-fixed {critic_lr: 1.0e-3, actor_lr_norm: 2.0e-3}
-    adaptive_direction: {<<: *ant-fixed, alpha: 0.99}
+    adaptive_direction: {<<: *ant-fixed, alpha: 0.99, actor_floor: 0.0}
   callback: sb3_adama.common.callbacks.LearningRateLogger
