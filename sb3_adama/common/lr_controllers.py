@@ -596,7 +596,8 @@ def make_lr_controller(
 
     Aliases: ``"adama"`` (:class:`AdaMa`), ``"fixed"`` (:class:`FixedLR`), ``"adaptive_direction"`` (AdaMa with
     ``adapt_magnitude=False``, the paper's "Adaptive l_a direction") and ``"adaptive_magnitude"`` (AdaMa with
-    ``adapt_direction=False``, the paper's "Adaptive l_c and ||l_a||").
+    ``adapt_direction=False``, the paper's "Adaptive l_c and ||l_a||"). The AdaMa aliases take AdaMa's defaults,
+    the floor on each actor's share included (``actor_floor=0.5``): pass ``actor_floor=0`` for the paper's eq. (1).
 
     :param lr_controller: an alias or a controller instance (returned as is)
     :param lr_controller_kwargs: keyword arguments of the aliased class; must be None or empty with an instance.
