@@ -283,10 +283,11 @@ def open_study(search: GridSearch, heartbeat: bool = True) -> Any:
     )
     settings = search.settings()
     stored = study.user_attrs.get("sb3_adama_grid")
-    if stored is None:
+    # Recorded without an actor_floor: recorded while eq. (1) as written was AdaMa's default.
+    before = None if stored is None else with_actor_floor(json.loads(stored), 0.0)
+    if before is None:
         study.set_user_attr("sb3_adama_grid", json.dumps(settings))
-    elif with_actor_floor(json.loads(stored), 0.0) != settings:
-        before = with_actor_floor(json.loads(stored), 0.0)  # recorded without one: eq. (1) as written
+    elif before != settings:
         keys = sorted(key for key in set(before) | set(settings) if before.get(key) != settings.get(key))
         raise ValueError(
             f"The study {search.study_name!r} in {search.storage} is a grid search with other settings "
