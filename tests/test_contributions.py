@@ -12,13 +12,17 @@ BATCH = 16
 H = 1e-5
 
 
-def make_model(order=1, direction="optimizer", optimizer=th.optim.SGD, activation=th.nn.Tanh, warm_steps=0):
+def make_model(
+    order=1, direction="optimizer", optimizer=th.optim.SGD, activation=th.nn.Tanh, warm_steps=0, layer_norm=False
+):
     env = make_toy_env(n_agents=3, obs_sizes=OBS_SIZES, action_sizes=ACTION_SIZES)
     model = MADDPG(
         "MlpPolicy",
         env,
         lr_controller=AdaMa(l=0.01, m=1.0, order=order, direction=direction),
-        policy_kwargs=dict(net_arch=[16, 16], activation_fn=activation, optimizer_class=optimizer),
+        policy_kwargs=dict(
+            net_arch=[16, 16], activation_fn=activation, optimizer_class=optimizer, layer_norm=layer_norm
+        ),
         seed=0,
         learning_starts=0,
     )
@@ -112,9 +116,20 @@ def linearised_gain(model, obs, us):
     return f
 
 
-@pytest.mark.parametrize("optimizer", [th.optim.SGD, th.optim.Adam, th.optim.RMSprop, th.optim.Adagrad])
-def test_first_order_is_the_derivative_of_the_q_gain_at_zero(optimizer):
-    model, obs, critic_grads = make_model(order=1, optimizer=optimizer, warm_steps=3)
+@pytest.mark.parametrize(
+    "optimizer, activation, layer_norm",
+    [
+        (th.optim.SGD, th.nn.Tanh, False),
+        (th.optim.Adam, th.nn.Tanh, False),
+        (th.optim.RMSprop, th.nn.Tanh, False),
+        (th.optim.Adagrad, th.nn.Tanh, False),
+        (th.optim.Adam, th.nn.ReLU, True),  # a layer-normalized critic
+    ],
+)
+def test_first_order_is_the_derivative_of_the_q_gain_at_zero(optimizer, activation, layer_norm):
+    model, obs, critic_grads = make_model(
+        order=1, optimizer=optimizer, activation=activation, warm_steps=3, layer_norm=layer_norm
+    )
     _, _, _, d = model._actor_gradients_and_contributions(obs, critic_grads)
     _, directions = actor_step_directions(model, obs)
     for i in range(3):
@@ -129,9 +144,12 @@ def test_first_order_is_the_derivative_of_the_q_gain_at_zero(optimizer):
         assert d[i] == pytest.approx((j_plus - j_minus) / (2 * H), rel=1e-5, abs=1e-10)
 
 
-@pytest.mark.parametrize("optimizer", [th.optim.Adam, th.optim.AdamW, th.optim.RMSprop])
-def test_optimizer_aware_prediction_matches_one_real_optimizer_step(optimizer):
-    model, obs, critic_grads = make_model(order=1, optimizer=optimizer, warm_steps=3)
+@pytest.mark.parametrize(
+    "optimizer, layer_norm",
+    [(th.optim.Adam, False), (th.optim.AdamW, False), (th.optim.RMSprop, False), (th.optim.Adam, True)],
+)
+def test_optimizer_aware_prediction_matches_one_real_optimizer_step(optimizer, layer_norm):
+    model, obs, critic_grads = make_model(order=1, optimizer=optimizer, warm_steps=3, layer_norm=layer_norm)
     _, descent_grads, c, d = model._actor_gradients_and_contributions(obs, critic_grads)
     rates = np.array([2e-6, 1e-6, 3e-6])
     j_before = objective(model, obs)
@@ -144,7 +162,7 @@ def test_optimizer_aware_prediction_matches_one_real_optimizer_step(optimizer):
     assert measured == pytest.approx(float(rates @ d), rel=1e-3)
 
     # The critic's side: one real critic step changes J by -l_c <p_c, dJ/dphi> to first order.
-    model2, obs2, critic_grads2 = make_model(order=1, optimizer=optimizer, warm_steps=3)
+    model2, obs2, critic_grads2 = make_model(order=1, optimizer=optimizer, warm_steps=3, layer_norm=layer_norm)
     actions = model2.policy(obs2).detach()
     j = model2.critic(obs2, actions).mean()
     dj_dphi = th.autograd.grad(j, list(model2.critic.parameters()))
@@ -182,8 +200,11 @@ def test_sgd_optimizer_direction_is_exactly_the_gradient_formula(order):
     np.testing.assert_array_equal(d_opt, d_grad)
 
 
-def test_second_order_with_smooth_critic_matches_finite_differences():
-    model, obs, critic_grads = make_model(order=2, activation=th.nn.Tanh)
+@pytest.mark.parametrize("activation, layer_norm", [(th.nn.Tanh, False), (th.nn.ReLU, True)])
+def test_second_order_with_smooth_critic_matches_finite_differences(activation, layer_norm, recwarn):
+    # With layer normalization a ReLU critic is smooth in the actions too: order 2 takes its Hessian, no warning.
+    model, obs, critic_grads = make_model(order=2, activation=activation, layer_norm=layer_norm)
+    assert not [w for w in recwarn if "piecewise-linear" in str(w.message)]
     rates = np.array([8.0, 5.0, 12.0])  # large, so the second-order term is far from negligible
     model.lr_controller.actor_lrs = rates.copy()
     _, _, _, d = model._actor_gradients_and_contributions(obs, critic_grads)

@@ -8,6 +8,7 @@ import subprocess
 import sys
 
 import pytest
+import torch as th
 
 pytest.importorskip("gymnasium_robotics", reason="the MaMuJoCo stages need the mujoco extra")
 
@@ -83,6 +84,27 @@ def test_the_ant_state_actors_stage_builds_actors_that_read_the_global_state(tmp
     model = MADDPG("MlpPolicy", env, policy_kwargs=policy_kwargs, buffer_size=1000)
     assert all(actor.mu[0].in_features == state[1] - state[0] for actor in model.actors)
     env.close()
+
+
+def test_the_ant_layer_norm_stage_trains_the_ant_entry_with_a_layer_normalized_critic(tmp_path):
+    from sb3_adama import MADDPG
+    from sb3_adama.envs.mamujoco import learning_kwargs, make_mamujoco_env
+    from sb3_adama.experiments.config import evaluate_kwargs_string
+
+    assert planned("ant_layer_norm", tmp_path) == [
+        f"maddpg/sb3_adama-Ant-4x2-v0/adama_adam_floor/seed_{seed}" for seed in (0, 1, 2)
+    ]
+    command = subprocess.run(
+        ["bash", "-c", f'PY="echo" STUDY_OUT={tmp_path} bash {SCRIPT} ant_layer_norm'],
+        cwd=ROOT, capture_output=True, text=True, timeout=60,
+    ).stdout  # fmt: skip
+    policy_kwargs = evaluate_kwargs_string(command.split("--hyperparams policy_kwargs=", 1)[1], "policy_kwargs")
+    # The Ant entry's networks, with layer normalization in the critics and nothing else changed.
+    entry = learning_kwargs("maddpg", "sb3_adama/Ant-4x2-v0")["policy_kwargs"]
+    assert policy_kwargs == {**entry, "layer_norm": True}
+    model = MADDPG("MlpPolicy", make_mamujoco_env("Ant", "4x2"), policy_kwargs=policy_kwargs, buffer_size=1000)
+    assert model.policy.layer_norm and any(isinstance(m, th.nn.LayerNorm) for m in model.critic.modules())
+    model.env.close()
 
 
 def test_the_mujoco_floor_stage_plans_dops_three_halfcheetah_seeds_with_a_floor(tmp_path):

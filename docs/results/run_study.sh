@@ -18,6 +18,7 @@
 #   bash docs/results/run_study.sh mujoco_floor  # DOP's default in HalfCheetah with a floor on each actor's share
 #   bash docs/results/run_study.sh mpe_floor   # the same floor on MADDPG's default in the MPE tasks, with, without, and tuned Adam
 #   bash docs/results/run_study.sh ant_state_actors  # a diagnostic: the 4x2 Ant default with actors that read the state
+#   bash docs/results/run_study.sh ant_layer_norm  # the 4x2 Ant default with a layer-normalized critic, 3 seeds
 #   bash docs/results/run_study.sh mujoco_long  # one seed of the default on to 1e6 steps per robot
 #   bash docs/results/run_study.sh fig9        # Figure 9 at the learning configs' setting, 1e5 steps, 2 seeds
 #   bash docs/results/run_study.sh l2          # a diagnostic: AdaMa with the budget l = 0.02 instead of 0.01
@@ -177,6 +178,18 @@ ant_state_actors)
         --output "$OUT/ant_state_actors" --no-save-model --no-progress-bar --workers 1 --methods adama_adam \
         --controller l=0.002 --hyperparams "policy_kwargs=dict(net_arch=[256, 256], activation_fn=nn.ReLU,
         optimizer_class=th.optim.Adam, n_critics=2, agent_layout=$layout)"
+    ;;
+ant_layer_norm)
+    # Issue 16: MADDPG's default in 4x2 Ant walks in one seed of three at the Ant entry (1,264 +- 523 at 3e5; the goal
+    # is 2,000), and so does SB3's own fully observing TD3 (one of two). The same runs with layer normalization in
+    # the critics (policy_kwargs layer_norm=True: each hidden layer Linear, LayerNorm, ReLU), which keeps TD's
+    # targets and gradients on one scale; the default controller as it now is (with its actor floor), 3 seeds
+    # (SEEDS=), 3e5 steps, 10 evaluation episodes every 1e4 steps, a checkpoint every 5e4.
+    $PY -m sb3_adama.experiments run --algo maddpg --conf-file zoo_configs/maddpg_mujoco.yml --env sb3_adama/Ant-4x2-v0 \
+        --seeds "${SEEDS:-3}" --eval-freq 10000 --eval-episodes 10 --checkpoint-freq 50000 \
+        --output "$OUT/ant_layer_norm" --no-save-model --no-progress-bar --workers 1 --methods adama_adam_floor \
+        --controller l=0.002 --hyperparams "policy_kwargs=dict(net_arch=[256, 256], activation_fn=nn.ReLU,
+        optimizer_class=th.optim.Adam, n_critics=2, layer_norm=True)"
     ;;
 mujoco_long)
     # Issue 16: one seed of the default run (MADDPG, AdaMa on Adam with its actor floor 0.5, l = 2e-3) on to 1e6

@@ -4,13 +4,12 @@ from typing import Any
 
 import torch as th
 from gymnasium import spaces
-from stable_baselines3.common.torch_layers import create_mlp
 from stable_baselines3.common.type_aliases import Schedule
 from torch import nn
 
 from sb3_adama.common.utils import is_integer
 from sb3_adama.envs.layout import AgentLayout
-from sb3_adama.maddpg.policies import MADDPGPolicy
+from sb3_adama.maddpg.policies import MADDPGPolicy, critic_mlp
 
 
 class DecomposedCritic(nn.Module):
@@ -27,12 +26,15 @@ class DecomposedCritic(nn.Module):
     lets each agent improve Q_tot by improving its own Q_i).
 
     k and b do not depend on the actions, so Q_tot is piecewise linear in the actions exactly when every Q_i is,
-    that is when ``activation_fn`` is (MADDPG's ``critic_is_piecewise_linear`` applies unchanged).
+    that is when ``activation_fn`` is and no layer is normalized (MADDPG's ``critic_is_piecewise_linear`` applies
+    unchanged).
 
     :param agent_layout: the agents' slices of the joint observation and action, and the critic's slice
     :param net_arch: hidden layers of each Q_i
     :param mixer_net_arch: hidden layers of w(s) and of b(s)
     :param activation_fn: activation of the Q_i and of the mixing networks
+    :param layer_norm: normalize each hidden layer of the Q_i and of the mixing networks (LayerNorm before the
+        activation)
     """
 
     def __init__(
@@ -41,6 +43,7 @@ class DecomposedCritic(nn.Module):
         net_arch: list[int],
         mixer_net_arch: list[int],
         activation_fn: type[nn.Module],
+        layer_norm: bool = False,
     ) -> None:
         super().__init__()
         self.obs_slices = [(int(start), int(stop)) for start, stop in agent_layout["obs_slices"]]
@@ -49,11 +52,11 @@ class DecomposedCritic(nn.Module):
         n_agents = len(self.obs_slices)
         state_dim = self.state_stop - self.state_start
         self.q_nets = nn.ModuleList(
-            nn.Sequential(*create_mlp(o_stop - o_start + a_stop - a_start, 1, net_arch, activation_fn))
+            critic_mlp(o_stop - o_start + a_stop - a_start, net_arch, activation_fn, layer_norm)
             for (o_start, o_stop), (a_start, a_stop) in zip(self.obs_slices, self.action_slices)
         )
-        self.weight_net = nn.Sequential(*create_mlp(state_dim, n_agents, mixer_net_arch, activation_fn))
-        self.bias_net = nn.Sequential(*create_mlp(state_dim, 1, mixer_net_arch, activation_fn))
+        self.weight_net = critic_mlp(state_dim, mixer_net_arch, activation_fn, layer_norm, n_outputs=n_agents)
+        self.bias_net = critic_mlp(state_dim, mixer_net_arch, activation_fn, layer_norm)
 
     def agent_values(self, obs: th.Tensor, actions: th.Tensor) -> th.Tensor:
         """The utilities Q_i(o_i, a_i), shape ``(batch, n_agents)``."""
@@ -101,6 +104,7 @@ class DOPPolicy(MADDPGPolicy):
     :param optimizer_kwargs: extra arguments of the optimizer (not ``lr``)
     :param normalize_images: kept for SB3 compatibility; observations are flat vectors here
     :param n_critics: decomposed critics trained on the TD target (see :class:`MADDPGPolicy`)
+    :param layer_norm: layer normalization in the utilities and the mixing networks (see :class:`MADDPGPolicy`)
     """
 
     critic: DecomposedCritic
@@ -119,6 +123,7 @@ class DOPPolicy(MADDPGPolicy):
         optimizer_kwargs: dict[str, Any] | None = None,
         normalize_images: bool = True,
         n_critics: int = 1,
+        layer_norm: bool = False,
     ) -> None:
         if mixer_net_arch is not None and (
             not isinstance(mixer_net_arch, (list, tuple))
@@ -140,11 +145,12 @@ class DOPPolicy(MADDPGPolicy):
             optimizer_kwargs=optimizer_kwargs,
             normalize_images=normalize_images,
             n_critics=n_critics,
+            layer_norm=layer_norm,
         )
 
     def make_critic(self, net_arch: list[int]) -> nn.Module:
         mixer_net_arch = [64] if self.mixer_net_arch is None else self.mixer_net_arch
-        return DecomposedCritic(self.agent_layout, net_arch, mixer_net_arch, self.activation_fn)
+        return DecomposedCritic(self.agent_layout, net_arch, mixer_net_arch, self.activation_fn, self.layer_norm)
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()

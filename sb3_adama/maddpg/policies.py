@@ -3,6 +3,7 @@
 import copy
 from typing import Any
 
+import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.policies import BasePolicy
@@ -301,6 +302,29 @@ class BatchedActors:
         return out
 
 
+def critic_mlp(
+    input_dim: int,
+    net_arch: list[int],
+    activation_fn: type[nn.Module],
+    layer_norm: bool = False,
+    n_outputs: int = 1,
+) -> nn.Sequential:
+    """
+    A critic's network: SB3's ``create_mlp`` (its layers and parameter names), or, with ``layer_norm``, each hidden
+    layer as Linear, LayerNorm, activation (layer normalization in the critic, as in DroQ, Hiraoka et al. 2022, and
+    SBX's ``layer_norm`` option); the output layer is linear.
+    """
+    if not layer_norm:
+        return nn.Sequential(*create_mlp(input_dim, n_outputs, net_arch, activation_fn))
+    layers: list[nn.Module] = []
+    size = input_dim
+    for hidden in net_arch:
+        layers += [nn.Linear(size, hidden), nn.LayerNorm(hidden), activation_fn()]
+        size = hidden
+    layers.append(nn.Linear(size, n_outputs))
+    return nn.Sequential(*layers)
+
+
 class JointCritic(nn.Module):
     """
     The single shared critic Q(o, a) of MADDPG (paper, Section 3.1, Figure 1).
@@ -312,6 +336,7 @@ class JointCritic(nn.Module):
     :param action_dim: size of the joint action
     :param net_arch: hidden layer sizes
     :param activation_fn: activation between hidden layers
+    :param layer_norm: normalize each hidden layer (LayerNorm before the activation)
     """
 
     def __init__(
@@ -320,12 +345,11 @@ class JointCritic(nn.Module):
         action_dim: int,
         net_arch: list[int],
         activation_fn: type[nn.Module],
+        layer_norm: bool = False,
     ) -> None:
         super().__init__()
         self.obs_start, self.obs_stop = (int(i) for i in critic_obs_slice)
-        self.q_net = nn.Sequential(
-            *create_mlp(self.obs_stop - self.obs_start + action_dim, 1, net_arch, activation_fn)
-        )
+        self.q_net = critic_mlp(self.obs_stop - self.obs_start + action_dim, net_arch, activation_fn, layer_norm)
 
     def forward(self, obs: th.Tensor, actions: th.Tensor) -> th.Tensor:
         return self.q_net(th.cat([obs[:, self.obs_start : self.obs_stop], actions], dim=1))
@@ -393,6 +417,9 @@ class MADDPGPolicy(BasePolicy):
     :param n_critics: critics trained on the TD target (2: TD3's clipped double Q); with more than one,
         ``critic`` is a :class:`CriticEnsemble`, the target is the minimum of their target Q, the critics share
         the critic's optimizer and rate l_c, and the actors ascend the first one
+    :param layer_norm: layer normalization in the critic(s), each hidden layer Linear, LayerNorm, activation
+        (beyond the paper; off by default; the actors are unchanged). Q is then smooth in the actions, so AdaMa's
+        order 2 takes its action Hessian even with ReLU
     """
 
     actors: nn.ModuleList
@@ -412,6 +439,7 @@ class MADDPGPolicy(BasePolicy):
         optimizer_kwargs: dict[str, Any] | None = None,
         normalize_images: bool = True,
         n_critics: int = 1,
+        layer_norm: bool = False,
     ) -> None:
         super().__init__(
             observation_space,
@@ -424,6 +452,11 @@ class MADDPGPolicy(BasePolicy):
         if not is_integer(n_critics) or n_critics < 1:
             raise ValueError(f"n_critics must be an integer >= 1 (2 for TD3's clipped double Q), got {n_critics!r}.")
         self.n_critics = int(n_critics)
+        if not isinstance(layer_norm, (bool, np.bool_)):
+            raise ValueError(
+                f"layer_norm must be True or False (layer normalization in the critic), got {layer_norm!r}."
+            )
+        self.layer_norm = bool(layer_norm)
         if "lr" in self.optimizer_kwargs:
             raise ValueError("Do not pass `lr` in optimizer_kwargs: MADDPG's lr_controller sets every rate.")
         if self.optimizer_kwargs.get("maximize"):
@@ -504,12 +537,13 @@ class MADDPGPolicy(BasePolicy):
     def make_critic(self, net_arch: list[int]) -> nn.Module:
         """Build the critic; algorithms with another critic (DOP's decomposed one) override this."""
         layout, n_actions = self.agent_layout, self.action_space.shape[0]
-        return JointCritic(layout["critic_obs_slice"], n_actions, net_arch, self.activation_fn)
+        return JointCritic(layout["critic_obs_slice"], n_actions, net_arch, self.activation_fn, self.layer_norm)
 
     @property
     def critic_is_piecewise_linear(self) -> bool:
-        """Whether Q is piecewise linear in the actions (its action Hessian is then zero almost everywhere)."""
-        return issubclass(self.activation_fn, PIECEWISE_LINEAR_ACTIVATIONS)
+        """Whether Q is piecewise linear in the actions (its action Hessian is then zero almost everywhere): with a
+        piecewise-linear activation and no layer normalization, which divides by a norm of the layer."""
+        return not self.layer_norm and issubclass(self.activation_fn, PIECEWISE_LINEAR_ACTIVATIONS)
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
@@ -522,6 +556,7 @@ class MADDPGPolicy(BasePolicy):
                 optimizer_class=self.optimizer_class,
                 optimizer_kwargs=self.optimizer_kwargs,
                 n_critics=self.n_critics,
+                layer_norm=self.layer_norm,
             )
         )
         return data
