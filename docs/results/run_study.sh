@@ -409,6 +409,16 @@ collect)
                 --baseline "grid-tuned SGD (the first machine)=$OUT/mpe:fixed" > "$TAB/goal_floor.md"
         fi
     fi
+    # The 4x2 Ant default with a layer-normalized critic, by env step, and its seeds' final returns beside the Ant
+    # entry's default (mujoco_learn's: without the critic's normalization, trained before the floor).
+    if [ -d "$OUT/ant_layer_norm" ]; then
+        $PY docs/results/eval_table.py "$OUT/ant_layer_norm" --every 20000 > "$TAB/ant_layer_norm.md"
+        if [ -f "$OUT/ant_layer_norm/summary.csv" ] && [ -f "$OUT/mujoco_learn/summary.csv" ]; then
+            $PY -m sb3_adama.experiments table "$OUT/mujoco_learn" "$OUT/ant_layer_norm" --env sb3_adama/Ant-4x2-v0 \
+                --methods adama_adam,adama_adam_floor --digits 1 --labels "AdaMa on Adam (the Ant entry),AdaMa on Adam \
+with actor_floor=0.5 and a layer-normalized critic" > "$TAB/ant_layer_norm_final.md"
+        fi
+    fi
     # Figure 9 again: the fig9 stage's runs with mujoco_learn's as they stood at FIG9_STEPS (an error says which
     # run is short of it; a method not finished in both is a blank cell and a missing line).
     if [ -f "$OUT/fig9/summary.csv" ] && [ -f "$OUT/mujoco_learn/summary.csv" ]; then
