@@ -11,7 +11,10 @@ Three settings per algorithm and robot:
 - "per step": one gradient step per env step, batch 256, 256x256 networks, the package's default controller (AdaMa
   steering Adam), the setting of the MuJoCo issue's measurements;
 - "per step, fixed Adam": the same with fixed rates (10^-3 for the critic and for each actor): what AdaMa's
-  contributions cost on top.
+  contributions cost on top;
+- "learning config": the robot's entry of ``zoo_configs/<algo>_mujoco.yml`` as the study trains it
+  (``learning_kwargs``; in Ant with TD3's twin critics and delayed actor updates), warm-up shortened to one batch;
+- "learning config, layer norm": the same with a layer-normalized critic (``policy_kwargs`` ``layer_norm=True``).
 
 ``learn()``'s wall time is split into the env's own ``step``/``reset`` (MuJoCo and MaMuJoCo's wrapper, timed by a
 wrapper around the env), acting (``_sample_action``: the actors' forward pass and the exploration noise), the
@@ -34,13 +37,13 @@ import torch as th
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from sb3_adama import DOP, MADDPG  # noqa: E402
-from sb3_adama.envs.mamujoco import PAPER_TASKS, make_mamujoco_env, table2_kwargs  # noqa: E402
+from sb3_adama.envs.mamujoco import PAPER_TASKS, learning_kwargs, make_mamujoco_env, table2_kwargs  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from docs_section import write_benchmark  # noqa: E402
 
 SECTION = "## Multi-agent MuJoCo throughput"
-SETTINGS = ("Table 2", "per step", "per step, fixed Adam")
+SETTINGS = ("Table 2", "per step", "per step, fixed Adam", "learning config", "learning config, layer norm")
 
 
 class TimedEnv(gym.Wrapper):
@@ -87,6 +90,13 @@ def settings(algo: str, env_id: str, name: str) -> dict:
     if name == "Table 2":
         kwargs = table2_kwargs(algo, env_id)
         kwargs.update(learning_starts=kwargs["batch_size"], buffer_size=100_000)
+        return kwargs
+    if name.startswith("learning config"):
+        kwargs = learning_kwargs(algo, env_id)
+        kwargs.update(learning_starts=kwargs["batch_size"], buffer_size=100_000)
+        kwargs.pop("callback", None)
+        if name.endswith("layer norm"):
+            kwargs["policy_kwargs"] = {**kwargs["policy_kwargs"], "layer_norm": True}
         return kwargs
     policy_kwargs = dict(net_arch=[256, 256])
     kwargs = dict(
@@ -157,7 +167,9 @@ def main() -> None:
         description = (
             "MADDPG and DOP in MaMuJoCo's 2x3 HalfCheetah and 4x2 Ant (1000-step horizon), in the paper's Table 2 "
             "setting (one gradient step per episode, batch 1024, 64x64) and with one gradient step per env step "
-            "(batch 256, 256x256, AdaMa steering Adam, or fixed Adam at 10⁻³ per network). `learn()`'s wall time is "
+            "(batch 256, 256x256, AdaMa steering Adam, or fixed Adam at 10⁻³ per network), and the robots' learning "
+            "configs as the study trains them (`zoo_configs/<algo>_mujoco.yml`; Ant: twin critics, actors every "
+            "second update), also with a layer-normalized critic. `learn()`'s wall time is "
             "split into the env's own step and reset, acting, gradient steps and the rest; "
             f"{args.steps:,} env steps each, {args.threads} torch thread(s)."
         )
