@@ -6,10 +6,10 @@
 #       --conf-file zoo_configs/dop_mujoco.yml --methods adama_adam --controller l=0.002
 #   DOP("MlpPolicy", env_id, **sb3_adama.envs.mamujoco.learning_kwargs("dop", env_id))  # from Python
 #
-# Status: HalfCheetah with the default controller, three seeds: 3,763 +- 2,180 at 3e5 steps (2,708, 628 and 7,953),
-# below the issue's goal of 5,000; two seeds below every MADDPG run at the same setting (5,218 to 8,540:
-# zoo_configs/maddpg_mujoco.yml), one above all of them but one. Ant, seed 0: 2,907 at 3e5, above the goal's 2,000
-# and every MADDPG run in Ant (seeds 1 and 2 under way).
+# Status, three seeds each at 3e5 steps (mean +- s.e.): HalfCheetah with the default controller as it now is (actor
+# floor 0.5): 7,067 +- 265 (6,588, 7,503, 7,110), above the issue's goal of 5,000; without the floor (eq. (1) as
+# written) 3,763 +- 2,180 (2,708, 628, 7,953: in the two low seeds eq. (1) starved one leg's actor). Ant, without the
+# floor (eq. (1) kept the split even there): 2,573 +- 332 (2,907, 2,904, 1,909), above the goal's 2,000.
 # HalfCheetah's entry is the setting the issue measured with MADDPG and fixed Adam (3,597 at 8e4 steps, one seed);
 # Ant's adds TD3's refinements and Gaussian exploration, since that setting's actions saturated in Ant.
 # docs/RESULTS.md ("Multi-agent MuJoCo that learns") says what was measured.
@@ -17,8 +17,8 @@
 # Every controller's settings are keyed by alias, as in zoo_configs/maddpg.yml: adama is the package's default
 # controller at l = 2e-3 (AdaMa steering Adam, each actor's share of ||l_a|| at least 0.5 / sqrt(N)), fixed is Adam
 # at 1e-3 for the critic and for each actor. The returns above were measured before that floor became part of the
-# default (actor_floor: 0, eq. (1) as written: the study's method adama_adam); add `actor_floor: 0.0` to adama's
-# settings for that controller.
+# default (actor_floor: 0, eq. (1) as written: the study's method adama_adam), but for HalfCheetah's floored seeds;
+# add `actor_floor: 0.0` to adama's settings for that controller.
 
 # 2-agent HalfCheetah (2x3); horizon 1000.
 sb3_adama/HalfCheetah-2x3-v0:
