@@ -107,6 +107,10 @@ def test_the_tuning_free_goal_counts_tasks_within_one_standard_error(tmp_path, c
     with pytest.raises(SystemExit):  # argparse's error: the form LABEL=FOLDER:METHOD is said
         goal.main(["--candidate", "no-folder", "--baseline", f"SGD={tmp_path}:sgd"])
     assert "LABEL=FOLDER:METHOD" in capsys.readouterr().err
+    # A label may name a setting (collect's "the default (actor_floor=0.5)=FOLDER:METHOD").
+    assert goal.parse_runs(f"the default (actor_floor=0.5)={tmp_path}:default") == (
+        "the default (actor_floor=0.5)", tmp_path, "default"
+    )
 
 
 def test_the_evaluations_table_has_a_row_per_run_and_the_last_evaluation_of_a_running_one(tmp_path, capsys):

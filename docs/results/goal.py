@@ -41,9 +41,10 @@ def _robustness():
 
 
 def parse_runs(text: str) -> tuple[str, pathlib.Path, str]:
-    """``"LABEL=FOLDER:METHOD"`` -> (label, folder, method)."""
-    label, sep, rest = text.partition("=")
-    folder, sep2, method = rest.rpartition(":")
+    """``"LABEL=FOLDER:METHOD"`` -> (label, folder, method); the label may hold ``=`` and ``:`` (``actor_floor=0.5``),
+    the folder neither."""
+    rest, sep2, method = text.rpartition(":")
+    label, sep, folder = rest.rpartition("=")
     if not (sep and sep2 and label and folder and method):
         raise argparse.ArgumentTypeError(f"{text!r}: write LABEL=FOLDER:METHOD, e.g. 'Adam=runs/study/mpe:adam'.")
     return label, pathlib.Path(folder), method
