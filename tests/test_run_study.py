@@ -33,6 +33,14 @@ def planned(stage: str, tmp_path: pathlib.Path, **env: str) -> list[str]:
     return re.findall(r"^(?:pending|done) +(\S+)", result.stdout, flags=re.M)
 
 
+def echoed(stage: str, tmp_path: pathlib.Path, env: str = "") -> str:
+    """The stage's commands as the shell would run them (PY=echo prints them instead)."""
+    return subprocess.run(
+        ["bash", "-c", f'PY="echo" STUDY_OUT={tmp_path} {env} bash {SCRIPT} {stage}'],
+        cwd=ROOT, capture_output=True, text=True, timeout=60,
+    ).stdout  # fmt: skip
+
+
 def test_every_stage_the_header_names_is_a_stage():
     text = SCRIPT.read_text()
     named = re.findall(r"^#   bash docs/results/run_study.sh (\w+)", text, flags=re.M)
@@ -70,10 +78,7 @@ def test_the_ant_state_actors_stage_builds_actors_that_read_the_global_state(tmp
 
     assert planned("ant_state_actors", tmp_path) == ["maddpg/sb3_adama-Ant-4x2-v0/adama_adam/seed_0"]
     # The stage's own arguments, as the shell passes them, build the model it trains.
-    command = subprocess.run(
-        ["bash", "-c", f'PY="echo" STUDY_OUT={tmp_path} bash {SCRIPT} ant_state_actors'],
-        cwd=ROOT, capture_output=True, text=True, timeout=60,
-    ).stdout  # fmt: skip
+    command = echoed("ant_state_actors", tmp_path)
     text = command.split("--hyperparams ", 1)[1].strip()
     assert text.startswith("policy_kwargs=")
     policy_kwargs = evaluate_kwargs_string(text.split("=", 1)[1], "policy_kwargs")
@@ -94,10 +99,7 @@ def test_the_ant_layer_norm_stage_trains_the_ant_entry_with_a_layer_normalized_c
     assert planned("ant_layer_norm", tmp_path) == [
         f"maddpg/sb3_adama-Ant-4x2-v0/adama_adam_floor/seed_{seed}" for seed in (0, 1, 2)
     ]
-    command = subprocess.run(
-        ["bash", "-c", f'PY="echo" STUDY_OUT={tmp_path} bash {SCRIPT} ant_layer_norm'],
-        cwd=ROOT, capture_output=True, text=True, timeout=60,
-    ).stdout  # fmt: skip
+    command = echoed("ant_layer_norm", tmp_path)
     policy_kwargs = evaluate_kwargs_string(command.split("--hyperparams policy_kwargs=", 1)[1], "policy_kwargs")
     # The Ant entry's networks, with layer normalization in the critics and nothing else changed.
     entry = learning_kwargs("maddpg", "sb3_adama/Ant-4x2-v0")["policy_kwargs"]
@@ -111,10 +113,7 @@ def test_the_mujoco_floor_stage_plans_dops_three_halfcheetah_seeds_with_a_floor(
     assert planned("mujoco_floor", tmp_path) == [
         f"dop/sb3_adama-HalfCheetah-2x3-v0/adama_adam/seed_{seed}" for seed in (1, 0, 2)
     ]
-    command = subprocess.run(
-        ["bash", "-c", f'PY="echo" STUDY_OUT={tmp_path} FLOOR_SEEDS=1 bash {SCRIPT} mujoco_floor'],
-        cwd=ROOT, capture_output=True, text=True, timeout=60,
-    ).stdout  # fmt: skip
+    command = echoed("mujoco_floor", tmp_path, "FLOOR_SEEDS=1")
     assert "--controller l=0.002 actor_floor=0.5" in command
 
 
