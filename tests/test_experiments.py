@@ -266,6 +266,35 @@ def test_controller_arguments_replace_the_entrys_and_the_methods(tmp_path):
     assert fixed.settings()["model_kwargs"]["lr_controller_kwargs"]["critic_lr"] == 0.002  # part of the run's identity
 
 
+def test_env_arguments_from_the_command_line_join_the_entrys_and_are_part_of_a_runs_identity(tmp_path, capsys):
+    # rl-zoo's --env-kwargs: the entry's env_kwargs with the given keys replaced or added; the runs train on that env,
+    # a rerun with other env arguments is refused, and env arguments given as --hyperparams say where they go.
+    argv = ["run", "--env", "gt", "--methods", "adam", "--seeds", "1", "--timesteps", "120", "--eval-freq", "60",
+            "--eval-episodes", "2", "--workers", "1", "--no-progress-bar", "--hyperparams", "batch_size=8",
+            "learning_starts=20", "buffer_size=500"]  # fmt: skip
+    out = tmp_path / "out"
+    (spec,) = plan(out, methods=("adam",), env_kwargs={"horizon": 4})
+    assert spec.env_kwargs == {"horizon": 4} and spec.settings()["env_kwargs"] == {"horizon": 4}
+    (entrys,) = plan(out, methods=("adam",))
+    assert entrys.env_kwargs == {"horizon": 10}  # zoo_configs/maddpg.yml's, untouched without the option
+    assert main([*argv, "--output", str(out), "--env-kwargs", "horizon=4"]) == 0
+    config = json.loads((spec.path / "config.json").read_text())
+    assert config["settings"]["env_kwargs"] == {"horizon": 4}
+    with (spec.path / "evaluations.csv").open() as f:
+        episodes = {int(row["timesteps"]): int(row["episodes"]) for row in csv.DictReader(f)}
+    assert episodes == {0: 0, 60: 15, 120: 30}  # it trained on 4-step episodes (the entry's are 10 steps long)
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as refused:  # the same folder, other env arguments: not taken as the same runs
+        main([*argv, "--output", str(out), "--env-kwargs", "horizon=5"])
+    assert refused.value.code == 2 and "env_kwargs" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as refused:  # an argument the env does not take is named before any run starts
+        main([*argv, "--output", str(tmp_path / "other"), "--env-kwargs", "horizn=4"])
+    assert refused.value.code == 2 and "horizn" in capsys.readouterr().err
+    assert not (tmp_path / "other").exists() or not any((tmp_path / "other").rglob("config.json"))
+    with pytest.raises(ValueError, match="--env-kwargs"):
+        plan(out, hyperparams={**FAST, "env_kwargs": {"horizon": 4}})
+
+
 def test_the_progress_bar_shows_the_latest_evaluation_return(tmp_path, capsys):
     code = main([
         "run", "--env", "gt", "--methods", "fixed", "--seeds", "1", "--timesteps", "600", "--eval-freq", "200",

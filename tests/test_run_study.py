@@ -7,6 +7,7 @@ import re
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 import torch as th
 
@@ -107,6 +108,52 @@ def test_the_ant_layer_norm_stage_trains_the_ant_entry_with_a_layer_normalized_c
     model = MADDPG("MlpPolicy", make_mamujoco_env("Ant", "4x2"), policy_kwargs=policy_kwargs, buffer_size=1000)
     assert model.policy.layer_norm and any(isinstance(m, th.nn.LayerNorm) for m in model.critic.modules())
     model.env.close()
+
+
+def test_the_ant_no_contact_stage_trains_the_ant_entry_on_observations_without_contact_forces(tmp_path):
+    import json
+
+    from sb3_adama.common.utils import parse_key_values
+    from sb3_adama.envs.registry import make_env
+    from sb3_adama.experiments.__main__ import build_parser
+
+    assert planned("ant_no_contact", tmp_path) == [
+        f"maddpg/sb3_adama-Ant-4x2-v0/adama_adam_floor/seed_{seed}" for seed in (0, 1, 2)
+    ]
+    argv = tmp_path / "argv"  # the stage's command line, word by word, as the shell hands it over
+    printer = "import json, sys; print(json.dumps(sys.argv[1:]))"
+    argv.write_text(f"#!/usr/bin/env bash\n{sys.executable} -c '{printer}' \"$@\"\n")
+    argv.chmod(0o755)
+    lines = subprocess.run(
+        ["bash", str(SCRIPT), "ant_no_contact"], cwd=ROOT, capture_output=True, text=True, timeout=60,
+        env={**os.environ, "PY": str(argv), "STUDY_OUT": str(tmp_path)},
+    ).stdout.splitlines()  # fmt: skip
+    (words,) = [json.loads(line) for line in lines if '"sb3_adama.experiments"' in line]
+    args = build_parser().parse_args(words[2:])
+    assert args.hyperparams is None and args.controller == ["l=0.002"]  # the Ant entry's default, nothing else
+    env_kwargs = parse_key_values(args.env_kwargs)
+    envs = {name: make_env("sb3_adama/Ant-4x2-v0", 1, 0, kwargs) for name, kwargs in
+            (("entry", {}), ("no contact", env_kwargs))}  # fmt: skip
+    try:
+        layouts = {name: env.get_attr("agent_layout")[0] for name, env in envs.items()}
+        # 4 agents of 18 local values (qpos and qvel of their joints and their neighbours' qpos) instead of 42, and
+        # a state of the robot's 27 positions and velocities instead of 105 (the contact forces left out).
+        assert [len(envs["no contact"].observation_space.low)] == [4 * 18 + 27]
+        assert [len(envs["entry"].observation_space.low)] == [4 * 42 + 105]
+        start, stop = layouts["no contact"]["critic_obs_slice"]
+        assert stop - start == 27
+        # The same rewards for the same actions: returns compare with the entry's.
+        for env in envs.values():
+            env.seed(3)
+            env.reset()
+        rng = np.random.default_rng(0)
+        for _ in range(30):
+            action = rng.uniform(-1, 1, (1, 8)).astype(np.float32)
+            rewards = {name: env.step(action)[1] for name, env in envs.items()}
+            np.testing.assert_allclose(rewards["no contact"], rewards["entry"], rtol=1e-12)
+    finally:
+        for env in envs.values():
+            env.close()
 
 
 def test_the_mujoco_floor_stage_plans_dops_three_halfcheetah_seeds_with_a_floor(tmp_path):

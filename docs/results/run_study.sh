@@ -19,6 +19,7 @@
 #   bash docs/results/run_study.sh mpe_floor   # the same floor on MADDPG's default in the MPE tasks, with, without, and tuned Adam
 #   bash docs/results/run_study.sh ant_state_actors  # a diagnostic: the 4x2 Ant default with actors that read the state
 #   bash docs/results/run_study.sh ant_layer_norm  # the 4x2 Ant default with a layer-normalized critic, 3 seeds
+#   bash docs/results/run_study.sh ant_no_contact  # the 4x2 Ant default without the contact forces in the observations
 #   bash docs/results/run_study.sh mujoco_long  # one seed of the default on to 1e6 steps per robot
 #   bash docs/results/run_study.sh fig9        # Figure 9 at the learning configs' setting, 1e5 steps, 2 seeds
 #   bash docs/results/run_study.sh l2          # a diagnostic: AdaMa with the budget l = 0.02 instead of 0.01
@@ -190,6 +191,20 @@ ant_layer_norm)
         --output "$OUT/ant_layer_norm" --no-save-model --no-progress-bar --workers 1 --methods adama_adam_floor \
         --controller l=0.002 --hyperparams "policy_kwargs=dict(net_arch=[256, 256], activation_fn=nn.ReLU,
         optimizer_class=th.optim.Adam, n_critics=2, layer_norm=True)"
+    ;;
+ant_no_contact)
+    # Issue 16: the 4x2 Ant default without the contact forces in what the networks read. Gymnasium's Ant-v5 puts its
+    # 78 external contact forces (cfrc_ext, mostly zeros, with spikes at each foot's contact) in the state the
+    # critic reads, and MaMuJoCo's Ant puts its agents' bodies' in their local observations (42 values each, 18
+    # without); Ant-v4's default left them out, and Ant-v2 under mujoco-py 2 read them as zeros, the setting most
+    # published Ant curves come from (HARL's MaMuJoCo among them). The same runs as the Ant entry's default with the
+    # state of qpos and qvel alone (27 values) and local observations of the same categories less cfrc_ext; the
+    # reward is the same (its contact cost is computed either way), so returns compare. 3 seeds (SEEDS=), 3e5 steps.
+    $PY -m sb3_adama.experiments run --algo maddpg --conf-file zoo_configs/maddpg_mujoco.yml --env sb3_adama/Ant-4x2-v0 \
+        --seeds "${SEEDS:-3}" --eval-freq 10000 --eval-episodes 10 --checkpoint-freq 50000 \
+        --output "$OUT/ant_no_contact" --no-save-model --no-progress-bar --workers 1 --methods adama_adam_floor \
+        --controller l=0.002 --env-kwargs include_cfrc_ext_in_observation=False \
+        "local_categories=[['qpos', 'qvel'], ['qpos']]"
     ;;
 mujoco_long)
     # Issue 16: one seed of the default run (MADDPG, AdaMa on Adam with its actor floor 0.5, l = 2e-3) on to 1e6
@@ -417,6 +432,15 @@ collect)
             $PY -m sb3_adama.experiments table "$OUT/mujoco_learn" "$OUT/ant_layer_norm" --env sb3_adama/Ant-4x2-v0 \
                 --methods adama_adam,adama_adam_floor --digits 1 --labels "AdaMa on Adam (the Ant entry),AdaMa on Adam \
 with actor_floor=0.5 and a layer-normalized critic" > "$TAB/ant_layer_norm_final.md"
+        fi
+    fi
+    # The 4x2 Ant default without the contact forces in the state and the observations, the same way.
+    if [ -d "$OUT/ant_no_contact" ]; then
+        $PY docs/results/eval_table.py "$OUT/ant_no_contact" --every 20000 > "$TAB/ant_no_contact.md"
+        if [ -f "$OUT/ant_no_contact/summary.csv" ] && [ -f "$OUT/mujoco_learn/summary.csv" ]; then
+            $PY -m sb3_adama.experiments table "$OUT/mujoco_learn" "$OUT/ant_no_contact" --env sb3_adama/Ant-4x2-v0 \
+                --methods adama_adam,adama_adam_floor --digits 1 --labels "AdaMa on Adam (the Ant entry),AdaMa on Adam \
+with actor_floor=0.5 without the contact forces" > "$TAB/ant_no_contact_final.md"
         fi
     fi
     # Figure 9 again: the fig9 stage's runs with mujoco_learn's as they stood at FIG9_STEPS (an error says which

@@ -43,6 +43,13 @@ def _common(parser: argparse.ArgumentParser) -> None:
         help="constructor arguments replacing the entry's, Python literals (batch_size=256 "
         'policy_kwargs="dict(net_arch=[64, 64], activation_fn=nn.Tanh)")',
     )
+    parser.add_argument(
+        "--env-kwargs",
+        nargs="*",
+        metavar="KEY=VALUE",
+        help="env arguments added to the entry's env_kwargs (replacing a key it has), Python literals, as rl-zoo's "
+        "option: include_cfrc_ext_in_observation=False \"local_categories=[['qpos', 'qvel'], ['qpos']]\"",
+    )
     parser.add_argument("--device", default="auto", help="torch device (default: %(default)s)")
     parser.add_argument(
         "--checkpoint-freq",
@@ -310,6 +317,7 @@ def _run(args: argparse.Namespace) -> int:
         eval_episodes=args.eval_episodes,
         n_envs=args.n_envs,
         hyperparams=_hyperparams(args.hyperparams),
+        env_kwargs=_hyperparams(args.env_kwargs),
         save_model=not args.no_save_model,
         log_freq=args.log_freq,
         checkpoint_freq=args.checkpoint_freq,
@@ -378,6 +386,7 @@ def _grid(args: argparse.Namespace) -> int:
         eval_episodes=args.eval_episodes,
         n_envs=args.n_envs,
         hyperparams=_hyperparams(args.hyperparams),
+        env_kwargs=_hyperparams(args.env_kwargs),
         tensorboard=args.tensorboard,
         save_model=False,
         checkpoint_freq=args.checkpoint_freq,

@@ -214,6 +214,7 @@ def plan_runs(
     eval_episodes: int = 10,
     n_envs: int | None = None,
     hyperparams: dict[str, Any] | None = None,
+    env_kwargs: dict[str, Any] | None = None,
     **options: Any,
 ) -> list[RunSpec]:
     """
@@ -230,6 +231,7 @@ def plan_runs(
     :param eval_episodes: episodes per evaluation
     :param n_envs: env copies (default: the entry's ``n_envs``, else 1)
     :param hyperparams: constructor arguments replacing the entry's (``policy_kwargs`` may be a string, as in configs)
+    :param env_kwargs: env arguments added to the entry's ``env_kwargs``, replacing the keys it has
     :param options: other :class:`RunSpec` fields (``tensorboard``, ``save_model``, ``log_freq``, ``device``)
     """
     from sb3_adama.experiments.config import (
@@ -247,12 +249,16 @@ def plan_runs(
         model_kwargs = dict(entry.model_kwargs)
         for key, value in (hyperparams or {}).items():
             if key in ("n_timesteps", "n_envs", "env_kwargs"):
-                raise ValueError(f"Set {key} with its own option (--timesteps, --n-envs), not --hyperparams.")
+                raise ValueError(
+                    f"Set {key} with its own option (--timesteps, --n-envs, --env-kwargs KEY=VALUE ...), not "
+                    "--hyperparams."
+                )
             if key.endswith("_kwargs") and isinstance(value, str):
                 value = evaluate_kwargs_string(value, key)
             model_kwargs[key] = value
         with_action_noise(model_kwargs, 1)  # a wrong noise_type or noise_std is said now, before any run trains
-        n_agents = _count_agents(env_id, entry.env_kwargs)
+        run_env_kwargs = {**entry.env_kwargs, **(env_kwargs or {})}
+        n_agents = _count_agents(env_id, run_env_kwargs)
         # None is "not given" (the entry's budget, 50 evaluations); 0 is a value, and refused.
         if timesteps is None and entry.n_timesteps is None:
             raise ValueError(
@@ -280,7 +286,7 @@ def plan_runs(
                         eval_freq=frequency,
                         eval_episodes=int(eval_episodes),
                         n_envs=int(entry.n_envs if n_envs is None else n_envs),
-                        env_kwargs=entry.env_kwargs,
+                        env_kwargs=run_env_kwargs,
                         model_kwargs=method_kwargs,
                         **options,
                     )
