@@ -193,13 +193,16 @@ ant_layer_norm)
         optimizer_class=th.optim.Adam, n_critics=2, layer_norm=True)"
     ;;
 ant_no_contact)
-    # Issue 16: the 4x2 Ant default without the contact forces in what the networks read. Gymnasium's Ant-v5 puts its
-    # 78 external contact forces (cfrc_ext, mostly zeros, with spikes at each foot's contact) in the state the
-    # critic reads, and MaMuJoCo's Ant puts its agents' bodies' in their local observations (42 values each, 18
-    # without); Ant-v4's default left them out, and Ant-v2 under mujoco-py 2 read them as zeros, the setting most
-    # published Ant curves come from (HARL's MaMuJoCo among them). The same runs as the Ant entry's default with the
-    # state of qpos and qvel alone (27 values) and local observations of the same categories less cfrc_ext; the
-    # reward is the same (its contact cost is computed either way), so returns compare. 3 seeds (SEEDS=), 3e5 steps.
+    # Issue 16: the 4x2 Ant default without the contact forces in what the networks read. Gymnasium's Ant-v5 puts
+    # its 78 external contact forces (cfrc_ext: mostly zeros, with spikes at each foot's contact) in the state the
+    # critic reads, and MaMuJoCo's Ant puts its agents' bodies' in their local observations (24 of each agent's 42
+    # values); Ant-v4's default left them out, and Ant-v2 under mujoco-py 2 read them as zeros, the setting most
+    # published Ant curves come from (the original MaMuJoCo's too, if run on mujoco-py 2, as HARL's set-up says).
+    # With one fully observing TD3 agent Gymnasium's
+    # maintainers saw no change of the mean return from them and less variance with them (Gymnasium issue 214):
+    # this tests the factorized case. The Ant entry's default with a state of qpos and qvel alone (27 values) and
+    # local observations of the same categories less cfrc_ext (18 values); the reward is the same (its contact cost
+    # is computed either way), so returns compare. 3 seeds (SEEDS=), 3e5 steps.
     $PY -m sb3_adama.experiments run --algo maddpg --conf-file zoo_configs/maddpg_mujoco.yml --env sb3_adama/Ant-4x2-v0 \
         --seeds "${SEEDS:-3}" --eval-freq 10000 --eval-episodes 10 --checkpoint-freq 50000 \
         --output "$OUT/ant_no_contact" --no-save-model --no-progress-bar --workers 1 --methods adama_adam_floor \
