@@ -196,9 +196,9 @@ ant_no_contact)
     # Issue 16: the 4x2 Ant default without the contact forces in what the networks read. Gymnasium's Ant-v5 puts
     # its 78 external contact forces (cfrc_ext: mostly zeros, with spikes at each foot's contact) in the state the
     # critic reads, and MaMuJoCo's Ant puts its agents' bodies' in their local observations (24 of each agent's 42
-    # values); Ant-v4's default left them out, and Ant-v2 under mujoco-py 2 read them as zeros, the setting most
-    # published Ant curves come from (the original MaMuJoCo's too, if run on mujoco-py 2, as HARL's set-up says).
-    # With one fully observing TD3 agent Gymnasium's
+    # values); Ant-v4's default left them out, and Ant-v2 under mujoco-py 2 read them as zeros (gym issues 1541,
+    # 2593), the setting most published Ant curves come from, the original MaMuJoCo's among them (it requires
+    # mujoco-py >= 2.1.2.14). With one fully observing TD3 agent Gymnasium's
     # maintainers saw no change of the mean return from them and less variance with them (Gymnasium issue 214):
     # this tests the factorized case. The Ant entry's default with a state of qpos and qvel alone (27 values) and
     # local observations of the same categories less cfrc_ext (18 values); the reward is the same (its contact cost
