@@ -50,9 +50,13 @@ def main() -> None:
             continue
         first = read_scalars(run_dir, ["adama/actor_contribution/", "lr/actor/"])
         second = read_scalars(partner, ["adama/actor_contribution/", "lr/actor/"])
+        contribution = relative_differences(first, second, "adama/actor_contribution/")
+        rate = relative_differences(first, second, "lr/actor/")
+        if not len(contribution) or not len(rate):
+            continue  # a pair without its logged scalars (restored without tb/ or their digest): nothing to compare
         by_env = stats.setdefault(env, {"contribution": [], "rate": []})
-        by_env["contribution"].append(relative_differences(first, second, "adama/actor_contribution/"))
-        by_env["rate"].append(relative_differences(first, second, "lr/actor/"))
+        by_env["contribution"].append(contribution)
+        by_env["rate"].append(rate)
     print(f"Relative difference between {args.second} and {args.first}, paired by seed and update\n")
     print("| env | seeds | actor contribution: median | 99th pct | max | actor rate: median | 99th pct | max |")
     print("|---|---:|---:|---:|---:|---:|---:|---:|")

@@ -315,6 +315,21 @@ collect)
     mkdir -p "$FIG" "$TAB"
     plot() { $PY -m sb3_adama.plot --formats png "$@" > /dev/null || true; }
     table() { $PY -m sb3_adama.experiments table "$@" || echo "(no finished run yet)"; }
+    # A table read from the runs' logged scalars (their tb/, or the digest `save` keeps): written over only when it
+    # has rows, so that on a machine whose runs were restored without their logs (the first machine's MPE runs
+    # were saved before the digest existed) the committed table stays as it is.
+    from_scalars() {
+        local target="$1" fresh
+        shift
+        fresh="$(mktemp)"
+        # rows: the table lines less each table's header and separator
+        if $PY "$@" > "$fresh" && [ "$(awk '/^\|[-:| ]+$/ {n -= 2} /^\|/ {n++} END {print n + 0}' "$fresh")" -gt 0 ]; then
+            mv "$fresh" "$target"
+        else
+            rm -f "$fresh"
+            echo "collect: $target kept as it is (the runs of \`$*\` have no logged scalars here)" >&2
+        fi
+    }
     MPE=(--env gt,cn,pp,cl)
     [ -f "$TAB/random.md" ] || $PY docs/results/random_baseline.py --env gt cn pp cl "$SPREAD" \
         --episodes 1000 > "$TAB/random.md"
@@ -331,8 +346,8 @@ collect)
         table "$OUT/mpe" --methods "$PAPER_METHODS" "${MPE[@]}" > "$TAB/paper.md"
         table "$OUT/mpe" --methods adama,fixed,adam,adama_adam "${MPE[@]}" > "$TAB/practice.md"
         table "$OUT/mpe" --budget "${MPE[@]}" > "$TAB/mpe_budget.md"
-        $PY docs/results/auto_m.py "$OUT/mpe" --methods adama,adaptive_magnitude,adama_adam > "$TAB/auto_m.md"
-        $PY docs/results/contributions.py "$OUT/mpe" --methods adama,adama_adam > "$TAB/contributions.md"
+        from_scalars "$TAB/auto_m.md" docs/results/auto_m.py "$OUT/mpe" --methods adama,adaptive_magnitude,adama_adam
+        from_scalars "$TAB/contributions.md" docs/results/contributions.py "$OUT/mpe" --methods adama,adama_adam
         $PY docs/results/speed.py "$OUT/mpe" --at 200,500,1000,2000,5000 \
             --methods fixed,adama,adaptive_magnitude,adagrad,adam,adama_adam > "$TAB/speed.md"
     fi
@@ -341,7 +356,7 @@ collect)
         table "$OUT/tanh" "${MPE[@]}" > "$TAB/tanh.md"
         table "$OUT/tanh" --budget "${MPE[@]}" > "$TAB/tanh_budget.md"
         plot actor-rates --input "$OUT/tanh" --output "$FIG/tanh" "${MPE[@]}"
-        $PY docs/results/order2_term.py "$OUT/tanh" > "$TAB/tanh_order2.md"
+        from_scalars "$TAB/tanh_order2.md" docs/results/order2_term.py "$OUT/tanh"
     fi
     m_inputs=() m_labels=()
     for m in 40 50 60 auto; do
@@ -351,7 +366,7 @@ collect)
         labels=$(IFS=,; echo "${m_labels[*]}")
         plot curves $(printf -- '--input %s ' "${m_inputs[@]}") --labels "$labels" --output "$FIG/m"
         plot critic-contribution --input "$OUT/m_auto" --output "$FIG/m" --m 40,50,60
-        [ -f "$OUT/m_40/summary.csv" ] && $PY docs/results/contributions.py "$OUT/m_40" > "$TAB/contributions_m40.md"
+        [ -f "$OUT/m_40/summary.csv" ] && from_scalars "$TAB/contributions_m40.md" docs/results/contributions.py "$OUT/m_40"
         table "${m_inputs[@]}" --labels "$labels" > "$TAB/m.md"
         table "${m_inputs[@]}" --budget > "$TAB/m_budget.md"
     fi
@@ -359,7 +374,7 @@ collect)
         table "$OUT/mpe" "$OUT/l2" --methods adama --labels "AdaMa (l = 0.01),AdaMa (l = 0.02)" --env gt,cn \
             > "$TAB/l2.md"
         table "$OUT/l2" --budget --env gt,cn > "$TAB/l2_budget.md"
-        $PY docs/results/auto_m.py "$OUT/l2" > "$TAB/l2_auto_m.md"
+        from_scalars "$TAB/l2_auto_m.md" docs/results/auto_m.py "$OUT/l2"
         plot curves --input "$OUT/mpe" --input "$OUT/l2" --methods adama \
             --labels "AdaMa (l = 0.01),AdaMa (l = 0.02)" --output "$FIG/l2" --env gt,cn
     fi
@@ -369,8 +384,8 @@ collect)
         table "$OUT/spread" --budget > "$TAB/spread_budget.md"
         $PY docs/results/speed.py "$OUT/spread" --x timesteps --at 25000,50000,100000,200000,300000 \
             --methods adama,adam,adama_adam > "$TAB/spread_speed.md"
-        $PY docs/results/contributions.py "$OUT/spread" --methods adama,adama_adam > "$TAB/spread_contributions.md"
-        $PY docs/results/auto_m.py "$OUT/spread" --methods adama,adama_adam > "$TAB/spread_auto_m.md"
+        from_scalars "$TAB/spread_contributions.md" docs/results/contributions.py "$OUT/spread" --methods adama,adama_adam
+        from_scalars "$TAB/spread_auto_m.md" docs/results/auto_m.py "$OUT/spread" --methods adama,adama_adam
     fi
     if [ -f "$OUT/mujoco/summary.csv" ]; then
         plot curves --input "$OUT/mujoco" --output "$FIG/mujoco" --x timesteps
@@ -378,7 +393,7 @@ collect)
         table "$OUT/mujoco" --digits 1 > "$TAB/mujoco.md"
         table "$OUT/mujoco" --budget > "$TAB/mujoco_budget.md"
         $PY docs/results/speed.py "$OUT/mujoco" --x timesteps --at 0,60000,120000,180000,240000 > "$TAB/mujoco_speed.md"
-        $PY docs/results/contributions.py "$OUT/mujoco" --epsilon 0.05 > "$TAB/mujoco_contributions.md"
+        from_scalars "$TAB/mujoco_contributions.md" docs/results/contributions.py "$OUT/mujoco" --epsilon 0.05
     fi
     # Issue 15: the balances without m, grid-tuned Adam, the budget sweep.
     [ -f "$OUT/balance/summary.csv" ] && table "$OUT/balance" --methods "$BALANCE_METHODS" --env "gt,cn,pp,cl,$SPREAD" > "$TAB/balance.md"
@@ -404,22 +419,22 @@ collect)
         # The rates the default held and its critic's contribution against m (finished runs; their tensorboard logs).
         # (The runs of sessions 10 to 12 are not in them: their logs went with the machine before digests were kept,
         # and their tables are kept as written then, tables/mujoco_learn_*_first_machine.md.)
-        $PY docs/results/auto_m.py "$OUT/mujoco_learn" --methods adama_adam > "$TAB/mujoco_learn_rates.md"
-        $PY docs/results/contributions.py "$OUT/mujoco_learn" --methods adama_adam > "$TAB/mujoco_learn_contributions.md"
+        from_scalars "$TAB/mujoco_learn_rates.md" docs/results/auto_m.py "$OUT/mujoco_learn" --methods adama_adam
+        from_scalars "$TAB/mujoco_learn_contributions.md" docs/results/contributions.py "$OUT/mujoco_learn" --methods adama_adam
     fi
     # The floor on each actor's share (AdaMa's actor_floor, the default 0.5 since these runs): DOP's HalfCheetah seeds,
     # and MADDPG's default in the MPE tasks with and without it, grid-tuned Adam beside them on the same machine.
     if [ -d "$OUT/mujoco_floor" ]; then
         $PY docs/results/eval_table.py "$OUT/mujoco_floor" --every 20000 > "$TAB/mujoco_floor.md"
-        $PY docs/results/directions.py "$OUT/mujoco_floor" --methods adama_adam > "$TAB/mujoco_floor_directions.md"
+        from_scalars "$TAB/mujoco_floor_directions.md" docs/results/directions.py "$OUT/mujoco_floor" --methods adama_adam
     fi
     if [ -f "$OUT/mpe_floor/summary.csv" ] && [ -f "$OUT/mpe_floor_base/summary.csv" ]; then
         floor=("$OUT/mpe_floor_base" "$OUT/mpe_floor")
         labels="AdaMa on Adam (actor_floor=0),AdaMa on Adam with actor_floor=0.5 (the default)"
         [ -f "$OUT/mpe_floor_adam/summary.csv" ] && floor+=("$OUT/mpe_floor_adam") && labels+=",grid-tuned Adam"
         $PY -m sb3_adama.experiments table "${floor[@]}" --labels "$labels" --digits 2 > "$TAB/mpe_floor.md"
-        $PY docs/results/directions.py "$OUT/mpe_floor_base" --methods adama_adam > "$TAB/mpe_floor_base_directions.md"
-        $PY docs/results/directions.py "$OUT/mpe_floor" --methods adama_adam > "$TAB/mpe_floor_directions.md"
+        from_scalars "$TAB/mpe_floor_base_directions.md" docs/results/directions.py "$OUT/mpe_floor_base" --methods adama_adam
+        from_scalars "$TAB/mpe_floor_directions.md" docs/results/directions.py "$OUT/mpe_floor" --methods adama_adam
         if [ -f "$OUT/mpe_floor_adam/summary.csv" ] && [ -f "$OUT/mpe/summary.csv" ]; then
             $PY docs/results/goal.py --candidate "the default (actor_floor=0.5)=$OUT/mpe_floor:adama_adam" \
                 --candidate "actor_floor=0 (the default before)=$OUT/mpe_floor_base:adama_adam" \
