@@ -400,7 +400,7 @@ collect)
     for grid in "$OUT"/adam_grid/*-adam_fixed-grid; do
         [ -f "$grid/trials.csv" ] && table --grid "$grid" > "$TAB/adam_grid_$(basename "$grid" -adam_fixed-grid | sed 's/^maddpg-//').md"
     done
-    [ -f "$OUT/adam_tuned/summary.csv" ] && table "$OUT/adam_tuned" > "$TAB/adam_tuned.md"
+    [ -f "$OUT/adam_tuned/summary.csv" ] && table "$OUT/adam_tuned" --env "gt,cn,pp,cl,$SPREAD" > "$TAB/adam_tuned.md"
     [ -d "$OUT/lsweep" ] && $PY docs/results/robustness.py "$OUT/lsweep" --figures "$FIG/lsweep" > "$TAB/lsweep.md"
     # The goal for a default, both parts: the tuned baselines (first part) and the l sweep (second part).
     if [ -f "$OUT/mpe/summary.csv" ] && [ -f "$OUT/adam_tuned/summary.csv" ] && [ -f "$OUT/balance/summary.csv" ]; then
@@ -476,7 +476,8 @@ with actor_floor=0.5 without the contact forces" > "$TAB/ant_no_contact_final.md
     [ -d "$OUT/td3_check" ] && $PY docs/results/td3_check.py --timesteps 100000 --output "$OUT/td3_check" \
         --table-only > "$TAB/td3_check.md"
     [ -d "$OUT/td3_check_3e5" ] && $PY docs/results/td3_check.py --timesteps 300000 --output "$OUT/td3_check_3e5" \
-        --table-only --every 20000 > "$TAB/td3_check_3e5.md"
+        --table-only --every 20000 --methods sb3_td3,maddpg_td3,maddpg_td3_whole_obs,maddpg_td3_critic_first \
+        > "$TAB/td3_check_3e5.md"
     $PY docs/results/fill_results.py
     ;;
 save)
