@@ -198,9 +198,8 @@ ant_no_contact)
     # critic reads, and MaMuJoCo's Ant puts its agents' bodies' in their local observations (24 of each agent's 42
     # values); Ant-v4's default left them out, and Ant-v2 under mujoco-py 2 read them as zeros (gym issues 1541,
     # 2593), the setting most published Ant curves come from, the original MaMuJoCo's among them (it requires
-    # mujoco-py >= 2.1.2.14). With one fully observing TD3 agent Gymnasium's
-    # maintainers saw no change of the mean return from them and less variance with them (Gymnasium issue 214):
-    # this tests the factorized case. The Ant entry's default with a state of qpos and qvel alone (27 values) and
+    # mujoco-py >= 2.1.2.14). With one fully observing TD3 agent Gymnasium's maintainers saw no change of the mean
+    # return from them and less variance with them (Gymnasium issue 214): this tests the factorized case. The Ant entry's default with a state of qpos and qvel alone (27 values) and
     # local observations of the same categories less cfrc_ext (18 values); the reward is the same (its contact cost
     # is computed either way), so returns compare. 3 seeds (SEEDS=), 3e5 steps.
     $PY -m sb3_adama.experiments run --algo maddpg --conf-file zoo_configs/maddpg_mujoco.yml --env sb3_adama/Ant-4x2-v0 \
@@ -316,8 +315,8 @@ collect)
     plot() { $PY -m sb3_adama.plot --formats png "$@" > /dev/null || true; }
     table() { $PY -m sb3_adama.experiments table "$@" || echo "(no finished run yet)"; }
     # A table read from the runs' logged scalars (their tb/, or the digest `save` keeps): written over only when it
-    # has rows, so that on a machine whose runs were restored without their logs (the first machine's MPE runs
-    # were saved before the digest existed) the committed table stays as it is.
+    # has rows, so that on a machine whose runs were restored without their logs (those saved before the digest
+    # existed: the MPE stages, tanh, m, l2, spread, mujoco) the committed table stays as it is.
     from_scalars() {
         local target="$1" fresh
         shift
