@@ -42,6 +42,17 @@ def echoed(stage: str, tmp_path: pathlib.Path, env: str = "") -> str:
     ).stdout  # fmt: skip
 
 
+def run_stage(stage: str, tmp_path: pathlib.Path, python: str) -> list[str]:
+    """The stage's output lines, run with PY as a script of the lines ``python`` (bash) in place of the interpreter."""
+    wrapper = tmp_path / "py"
+    wrapper.write_text(f"#!/usr/bin/env bash\n{python}\n")
+    wrapper.chmod(0o755)
+    return subprocess.run(
+        ["bash", str(SCRIPT), stage], cwd=ROOT, capture_output=True, text=True, timeout=60,
+        env={**os.environ, "PY": str(wrapper), "STUDY_OUT": str(tmp_path)},
+    ).stdout.splitlines()  # fmt: skip
+
+
 def test_every_stage_the_header_names_is_a_stage():
     text = SCRIPT.read_text()
     named = re.findall(r"^#   bash docs/results/run_study.sh (\w+)", text, flags=re.M)
@@ -120,14 +131,9 @@ def test_the_ant_no_contact_stage_trains_the_ant_entry_on_observations_without_c
     assert planned("ant_no_contact", tmp_path) == [
         f"maddpg/sb3_adama-Ant-4x2-v0/adama_adam_floor/seed_{seed}" for seed in (0, 1, 2)
     ]
-    argv = tmp_path / "argv"  # the stage's command line, word by word, as the shell hands it over
+    # The stage's command line, word by word, as the shell hands it over.
     printer = "import json, sys; print(json.dumps(sys.argv[1:]))"
-    argv.write_text(f"#!/usr/bin/env bash\n{sys.executable} -c '{printer}' \"$@\"\n")
-    argv.chmod(0o755)
-    lines = subprocess.run(
-        ["bash", str(SCRIPT), "ant_no_contact"], cwd=ROOT, capture_output=True, text=True, timeout=60,
-        env={**os.environ, "PY": str(argv), "STUDY_OUT": str(tmp_path)},
-    ).stdout.splitlines()  # fmt: skip
+    lines = run_stage("ant_no_contact", tmp_path, f"{sys.executable} -c '{printer}' \"$@\"")
     (words,) = [json.loads(line) for line in lines if '"sb3_adama.experiments"' in line]
     args = build_parser().parse_args(words[2:])
     assert args.hyperparams is None and args.controller == ["l=0.002"]  # the Ant entry's default, nothing else
@@ -173,13 +179,8 @@ def test_the_mpe_floor_stage_plans_the_default_with_and_without_a_floor_and_tune
     each = [[f"maddpg/{task}/adama_adam/seed_{seed}" for seed in range(5)] for task in tasks]
     tuned = [f"maddpg/{task}/adam_fixed/seed_{seed}" for task in tasks for seed in range(5)]
     assert runs == [run for five in each for run in five + five] + tuned  # without, with the floor; then tuned Adam
-    echo = tmp_path / "echo"  # prints each command the stage runs; the stage's `python -c` probes run as they are
-    echo.write_text(f'#!/usr/bin/env bash\nif [ "$1" = -c ]; then exec {sys.executable} "$@"; fi\necho "$@"\n')
-    echo.chmod(0o755)
-    command = subprocess.run(
-        ["bash", str(SCRIPT), "mpe_floor"], cwd=ROOT, capture_output=True, text=True, timeout=60,
-        env={**os.environ, "PY": str(echo), "STUDY_OUT": str(tmp_path)},
-    ).stdout.splitlines()  # fmt: skip
+    # Prints each command the stage runs; the stage's `python -c` probes run as they are.
+    command = run_stage("mpe_floor", tmp_path, f'if [ "$1" = -c ]; then exec {sys.executable} "$@"; fi\necho "$@"')
     lines = [line for line in command if "experiments run" in line]
     assert len(lines) == 15
     assert all("actor_floor" not in line and line.endswith("/mpe_floor_base") for line in lines[:10:2])
