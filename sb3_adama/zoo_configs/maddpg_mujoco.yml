@@ -7,9 +7,9 @@
 #   MADDPG("MlpPolicy", env_id, **sb3_adama.envs.mamujoco.learning_kwargs("maddpg", env_id))  # from Python
 #
 # Status: the default and fixed Adam measured over three seeds in both robots, DOP too (zoo_configs/dop_mujoco.yml);
-# the default in Ant with a layer-normalized critic (policy_kwargs layer_norm=True; seed 0: 1,393 at 3e5) and without
+# the default in Ant with a layer-normalized critic (policy_kwargs layer_norm=True: 1,393 and 731 at 3e5) and without
 # the contact forces in its observations (env_kwargs include_cfrc_ext_in_observation: false, local_categories
-# without cfrc_ext) under way.
+# without cfrc_ext: -70 and 2,394) does not reach Ant's goal either; for 4x2 Ant at 3e5 steps DOP's entry walks.
 # HalfCheetah's entry is the setting the issue measured with fixed Adam (3,597 at 8e4 steps); with the default
 # controller it reaches 6,335 +- 640 at 3e5 (mean +- s.e. over three seeds; the issue's goal is 5,000), fixed Adam
 # 6,811 +- 866 (three seeds). Ant's adds TD3's refinements and Gaussian exploration, since that setting's actions saturated in
