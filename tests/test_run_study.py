@@ -19,17 +19,11 @@ SCRIPT = ROOT / "docs" / "results" / "run_study.sh"
 
 def planned(stage: str, tmp_path: pathlib.Path, **env: str) -> list[str]:
     """The runs a stage would train, as `experiments run --dry-run` lists them."""
-    wrapper = tmp_path / "python"
-    wrapper.write_text(
-        "#!/usr/bin/env bash\n"
+    dry_run = (
         f'if [ "$1 $2 $3" = "-m sb3_adama.experiments run" ]; then exec {sys.executable} "$@" --dry-run; fi\n'
-        f'exec {sys.executable} "$@"\n'
+        f'exec {sys.executable} "$@"'
     )
-    wrapper.chmod(0o755)
-    result = subprocess.run(
-        ["bash", str(SCRIPT), stage], cwd=ROOT, capture_output=True, text=True, timeout=600,
-        env={**os.environ, "PY": str(wrapper), "STUDY_OUT": str(tmp_path / "out"), **env},
-    )  # fmt: skip
+    result = run_stage(stage, tmp_path, dry_run, timeout=600, **env)
     assert result.returncode == 0, result.stderr[-2000:]
     return re.findall(r"^(?:pending|done) +(\S+)", result.stdout, flags=re.M)
 
@@ -42,15 +36,18 @@ def echoed(stage: str, tmp_path: pathlib.Path, env: str = "") -> str:
     ).stdout  # fmt: skip
 
 
-def run_stage(stage: str, tmp_path: pathlib.Path, python: str) -> list[str]:
-    """The stage's output lines, run with PY as a script of the lines ``python`` (bash) in place of the interpreter."""
+def run_stage(
+    stage: str, tmp_path: pathlib.Path, python: str, timeout: float = 60, **env: str
+) -> subprocess.CompletedProcess:
+    """The stage run with PY as a script of the lines ``python`` (bash) in place of the interpreter, its runs under
+    ``tmp_path / "out"``; ``env`` adds to the stage's environment."""
     wrapper = tmp_path / "py"
     wrapper.write_text(f"#!/usr/bin/env bash\n{python}\n")
     wrapper.chmod(0o755)
     return subprocess.run(
-        ["bash", str(SCRIPT), stage], cwd=ROOT, capture_output=True, text=True, timeout=60,
-        env={**os.environ, "PY": str(wrapper), "STUDY_OUT": str(tmp_path)},
-    ).stdout.splitlines()  # fmt: skip
+        ["bash", str(SCRIPT), stage], cwd=ROOT, capture_output=True, text=True, timeout=timeout,
+        env={**os.environ, "PY": str(wrapper), "STUDY_OUT": str(tmp_path / "out"), **env},
+    )  # fmt: skip
 
 
 def test_every_stage_the_header_names_is_a_stage():
@@ -133,7 +130,7 @@ def test_the_ant_no_contact_stage_trains_the_ant_entry_on_observations_without_c
     ]
     # The stage's command line, word by word, as the shell hands it over.
     printer = "import json, sys; print(json.dumps(sys.argv[1:]))"
-    lines = run_stage("ant_no_contact", tmp_path, f"{sys.executable} -c '{printer}' \"$@\"")
+    lines = run_stage("ant_no_contact", tmp_path, f"{sys.executable} -c '{printer}' \"$@\"").stdout.splitlines()
     (words,) = [json.loads(line) for line in lines if '"sb3_adama.experiments"' in line]
     args = build_parser().parse_args(words[2:])
     assert args.hyperparams is None and args.controller == ["l=0.002"]  # the Ant entry's default, nothing else
@@ -180,7 +177,9 @@ def test_the_mpe_floor_stage_plans_the_default_with_and_without_a_floor_and_tune
     tuned = [f"maddpg/{task}/adam_fixed/seed_{seed}" for task in tasks for seed in range(5)]
     assert runs == [run for five in each for run in five + five] + tuned  # without, with the floor; then tuned Adam
     # Prints each command the stage runs; the stage's `python -c` probes run as they are.
-    command = run_stage("mpe_floor", tmp_path, f'if [ "$1" = -c ]; then exec {sys.executable} "$@"; fi\necho "$@"')
+    command = run_stage(
+        "mpe_floor", tmp_path, f'if [ "$1" = -c ]; then exec {sys.executable} "$@"; fi\necho "$@"'
+    ).stdout.splitlines()
     lines = [line for line in command if "experiments run" in line]
     assert len(lines) == 15
     assert all("actor_floor" not in line and line.endswith("/mpe_floor_base") for line in lines[:10:2])
