@@ -24,6 +24,7 @@ import itertools
 import json
 import math
 import pathlib
+import re
 import struct
 import sys
 from collections import defaultdict
@@ -421,6 +422,20 @@ class NothingToDraw(ValueError):
     """No run of a tensorboard figure has the scalars it draws."""
 
 
+def _tag_order(tags: Any, prefixes: Sequence[str]) -> list[str]:
+    """
+    ``tags`` in the order of the ``prefixes`` they start with, then by name with numbers in numeric order (agent_2
+    before agent_10): one order for every panel of a figure, so that each tag keeps its colour whatever order a run
+    logged (or carried, or digested) its tags in.
+    """
+
+    def key(tag: str) -> tuple[int, list[Any]]:
+        first = next((i for i, prefix in enumerate(prefixes) if tag.startswith(prefix)), len(prefixes))
+        return first, [int(part) if part.isdigit() else part for part in re.split(r"(\d+)", tag)]
+
+    return sorted(tags, key=key)
+
+
 def _tensorboard_figures(
     kind: str,
     inputs: Sequence[str | pathlib.Path],
@@ -464,14 +479,13 @@ def _tensorboard_figures(
     paths: list[pathlib.Path] = []
     for (group_algo, env), runs in tqdm(groups.items(), desc=kind, unit="env", file=sys.stderr):
         figure, axes = _grid(len(runs))
+        drawn = _tag_order({tag for run_dir, _ in runs for tag in read[run_dir] if tag != "adama/m"}, prefixes)
         for ax, (run_dir, settings) in zip(axes, runs):
             scalars = read[run_dir]
-            for tag, (steps, values) in scalars.items():
-                if tag == "adama/m":
-                    continue
-                xs, ys = _bin(_x_axis(run_dir, steps, x), values, points)
+            for tag in (tag for tag in drawn if tag in scalars):
+                xs, ys = _bin(_x_axis(run_dir, scalars[tag][0], x), scalars[tag][1], points)
                 label = {"lr/critic": "$l_c$", "lr/actor_norm": r"$\|l_a\|$"}.get(tag, tag.rsplit("/", 1)[-1])
-                ax.plot(xs, ys, label=label, linewidth=1.0)
+                ax.plot(xs, ys, label=label, linewidth=1.0, color=f"C{drawn.index(tag) % 10}")
             if kind == "critic-contribution":
                 run_m = scalars.get("adama/m")
                 lines = sorted({*m_values, *([float(run_m[1][-1])] if run_m is not None and len(run_m[1]) else [])})

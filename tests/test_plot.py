@@ -291,3 +291,48 @@ def test_rates_of_runs_whose_logs_are_gone_are_refused_not_drawn_empty(small_log
         main(["curves", "--input", str(small_log), "--output", str(tmp_path / "file")])
     assert refused.value.code == 2 and "--output" in capsys.readouterr().err
     assert (tmp_path / "file").read_text() == "mine"
+
+
+def test_each_rate_keeps_its_colour_in_every_panel_whatever_order_its_run_logged_it(small_log, tmp_path, monkeypatch):
+    """Panels side by side are read by colour: l_c is one colour in all of them, and so is each agent's share."""
+    import csv
+
+    import matplotlib.axes
+
+    from sb3_adama.plot import write_scalar_digest
+
+    runs = {}
+    for name, reverse in (("logged", False), ("reversed", True)):
+        runs[name] = tmp_path / name
+        shutil.copytree(small_log, runs[name])
+        run = next(path.parent for path in runs[name].glob("**/adama/seed_0/config.json"))
+        write_scalar_digest(run)
+        shutil.rmtree(run / "tb")
+        with (run / "scalars.csv").open(newline="") as file:
+            reader = csv.DictReader(file)
+            fields, rows = reader.fieldnames, list(reader)
+        rows.sort(key=lambda row: row["tag"], reverse=reverse)  # the other run lists its tags the other way round
+        with (run / "scalars.csv").open("w", newline="") as file:
+            writer = csv.DictWriter(file, fields)
+            writer.writeheader()
+            writer.writerows(rows)
+    drawn = []
+    plot_line = matplotlib.axes.Axes.plot
+
+    def record(ax, *args, **kwargs):
+        drawn.append((id(ax), kwargs.get("label"), kwargs.get("color")))
+        return plot_line(ax, *args, **kwargs)
+
+    monkeypatch.setattr(matplotlib.axes.Axes, "plot", record)
+    for kind in ("rates", "actor-rates"):
+        drawn.clear()
+        argv = [kind, "--input", str(runs["logged"]), "--input", str(runs["reversed"]), "--labels", "a,b"]
+        assert main([*argv, "--output", str(tmp_path / kind), "--formats", "png", "--methods", "adama"]) == 0
+        panels = {ax for ax, _, _ in drawn}
+        colours = {(label, colour) for _, label, colour in drawn}
+        labels = {label for _, label, _ in drawn}
+        assert len(panels) == 2 and len(labels) >= 2 and len(colours) == len(labels)  # one colour per quantity
+        if kind == "rates":
+            assert colours == {("$l_c$", "C0"), (r"$\|l_a\|$", "C1")}
+        else:
+            assert sorted(colours) == [(f"agent_{i}", f"C{i}") for i in range(len(labels))]
