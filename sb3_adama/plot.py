@@ -158,24 +158,24 @@ def figure_learning_curves(
     envs: Sequence[str] | None = None,
     methods: Sequence[str] | None = None,
 ) -> Any:
-    """Figure 3: one panel per env, one line (mean) and band (± std over seeds) per method."""
+    """
+    Figure 3: one panel per env, one line (mean) and band (± std over seeds) per method, each method in the colour of
+    its place in ``methods`` (default: the order the rows list them in) in every panel, with or without the others.
+    """
     env_label, method_label = _labels()
     curves = learning_curves(rows, x)
     envs = list(envs or dict.fromkeys(env for env, _ in curves))
     methods = list(methods or dict.fromkeys(method for _, method in curves))
     figure, axes = _grid(len(envs))
     for ax, env in zip(axes, envs):
-        for method in methods:
+        for index, method in enumerate(methods):
             curve = curves.get((env, method))
             if curve is None:
                 continue
-            line = ax.plot(curve["x"], curve["mean"], label=f"{method_label(method)} ({curve['n_seeds']})")[0]
+            colour = f"C{index % 10}"
+            ax.plot(curve["x"], curve["mean"], label=f"{method_label(method)} ({curve['n_seeds']})", color=colour)
             ax.fill_between(
-                curve["x"],
-                curve["mean"] - curve["std"],
-                curve["mean"] + curve["std"],
-                color=line.get_color(),
-                alpha=0.2,
+                curve["x"], curve["mean"] - curve["std"], curve["mean"] + curve["std"], color=colour, alpha=0.2
             )
         ax.set_title(env_label(env))
         ax.set_xlabel("episodes" if x == "episodes" else "env steps")
@@ -575,10 +575,10 @@ def make_figures(
             if labels:
                 check_one_method_per_label(folder, labels[index], [row["method"] for row in selected])
             rows += [{**row, "method": labels[index]} if labels else row for row in selected]
+        # One order, and so one colour per method, in every algorithm's figure.
+        order = list(labels or methods or dict.fromkeys(row["method"] for row in rows))
         for group_algo in dict.fromkeys(row["algo"] for row in rows):
-            figure = figure_learning_curves(
-                [row for row in rows if row["algo"] == group_algo], x, envs, labels or methods
-            )
+            figure = figure_learning_curves([row for row in rows if row["algo"] == group_algo], x, envs, order)
             paths += save(figure, output, f"curves_{group_algo}", formats)
     skipped = []
     for kind in kinds:

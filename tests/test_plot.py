@@ -336,3 +336,33 @@ def test_each_rate_keeps_its_colour_in_every_panel_whatever_order_its_run_logged
             assert colours == {("$l_c$", "C0"), (r"$\|l_a\|$", "C1")}
         else:
             assert sorted(colours) == [(f"agent_{i}", f"C{i}") for i in range(len(labels))]
+
+
+def test_each_method_keeps_its_colour_in_every_panel_and_every_algorithms_figure(tmp_path, monkeypatch):
+    """A method that one env (or one algorithm) lacks does not shift the others' colours."""
+    import csv
+
+    import matplotlib.axes
+
+    fields = ["algo", "env", "method", "seed", "timesteps", "episodes", "mean_return", "std_return"]
+    runs = [("dop", "a", "late"), ("maddpg", "a", "sgd"), ("maddpg", "a", "adam"), ("maddpg", "b", "adam")]
+    (tmp_path / "runs").mkdir()
+    with (tmp_path / "runs" / "results.csv").open("w", newline="") as file:
+        writer = csv.writer(file)
+        writer.writerow(fields)
+        for algo, env, method in runs:
+            for seed in (0, 1):
+                writer.writerows([algo, env, method, seed, t, t / 10, seed + t / 100, 0.0] for t in (0, 100))
+    drawn = []
+    plot_line = matplotlib.axes.Axes.plot
+
+    def record(ax, *args, **kwargs):
+        drawn.append((ax.get_title(), kwargs.get("label"), kwargs.get("color")))
+        return plot_line(ax, *args, **kwargs)
+
+    monkeypatch.setattr(matplotlib.axes.Axes, "plot", record)
+    argv = ["curves", "--input", str(tmp_path / "runs"), "--output", str(tmp_path / "figures"), "--formats", "png"]
+    assert main(argv) == 0
+    colours = {label: {colour for _, line, colour in drawn if line == label} for _, label, _ in drawn}
+    assert len(drawn) == 4 and all(len(used) == 1 for used in colours.values())  # adam: one colour in a and b
+    assert len({colour for (colour,) in colours.values()}) == 3  # and sgd's and late's are others
