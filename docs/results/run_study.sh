@@ -469,6 +469,7 @@ with actor_floor=0.5 without the contact forces" > "$TAB/ant_no_contact_final.md
         $PY -m sb3_adama.experiments table "$OUT/fig9" "$OUT/mujoco_learn" --digits 1 --until "${FIG9_STEPS:-100000}" \
             > "$TAB/fig9.md" || echo "collect: Figure 9's table not written (above)" >&2
         $PY docs/results/eval_table.py "$OUT/fig9" --every 10000 > "$TAB/fig9_evals.md"
+        from_scalars "$TAB/fig9_directions.md" docs/results/directions.py "$OUT/fig9" --methods adama
     elif [ -f "$OUT/fig9/summary.csv" ]; then
         echo "collect: Figure 9 waits for mujoco_learn's runs (bash docs/results/run_study.sh mujoco_learn)" >&2
     fi
