@@ -308,7 +308,7 @@ def test_ctrl_c_stops_the_grid_in_one_line_without_a_traceback(tmp_path):
     finally:
         process.kill()
         process.wait()
-    assert process.returncode == 130
+    assert process.returncode == 130, err[-3000:]  # (seen once in CI: 0, the grid finished as if not interrupted)
     assert "Traceback" not in err and "KeyboardInterrupt" not in err and "failed with value" not in err, err
     assert "Interrupted. Run the same command again to resume" in err
 
