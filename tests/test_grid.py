@@ -292,7 +292,12 @@ def test_a_bad_grid_option_is_one_line(extra, message, tmp_path, capsys, monkeyp
 
 def test_ctrl_c_stops_the_grid_in_one_line_without_a_traceback(tmp_path):
     command = grid_command(tmp_path, "--timesteps", "20000", "--eval-freq", "5000")
-    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # Ctrl-C in a terminal: SIGINT at its default, whatever the suite inherited (a shell's background job, e.g.
+    # `nohup bash .ci/run &`, ignores SIGINT, and Python keeps an ignored SIGINT ignored: the grid then runs on).
+    process = subprocess.Popen(
+        command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )  # fmt: skip
     try:
         # Inside the training loop: once the run has written its first evaluation. (Not a fixed sleep after "started":
         # a SIGINT that lands in torch's lazy import of torch._dynamo, as the first optimizer is built, is caught as
@@ -308,7 +313,7 @@ def test_ctrl_c_stops_the_grid_in_one_line_without_a_traceback(tmp_path):
     finally:
         process.kill()
         process.wait()
-    assert process.returncode == 130, err[-3000:]  # (seen once in CI: 0, the grid finished as if not interrupted)
+    assert process.returncode == 130, err[-3000:]
     assert "Traceback" not in err and "KeyboardInterrupt" not in err and "failed with value" not in err, err
     assert "Interrupted. Run the same command again to resume" in err
 
