@@ -467,7 +467,8 @@ with actor_floor=0.5 without the contact forces" > "$TAB/ant_no_contact_final.md
               --until "${FIG9_STEPS:-100000}")
         $PY -m sb3_adama.plot curves rates "${fig9[@]}" > /dev/null || echo "collect: Figure 9 not drawn (above)" >&2
         $PY -m sb3_adama.experiments table "$OUT/fig9" "$OUT/mujoco_learn" --digits 1 --until "${FIG9_STEPS:-100000}" \
-            > "$TAB/fig9.md" || echo "collect: Figure 9's table not written (above)" >&2
+            --env sb3_adama/HalfCheetah-2x3-v0,sb3_adama/Ant-4x2-v0 > "$TAB/fig9.md" \
+            || echo "collect: Figure 9's table not written (above)" >&2
         $PY docs/results/eval_table.py "$OUT/fig9" --every 10000 > "$TAB/fig9_evals.md"
         from_scalars "$TAB/fig9_directions.md" docs/results/directions.py "$OUT/fig9" --methods adama
     elif [ -f "$OUT/fig9/summary.csv" ]; then
