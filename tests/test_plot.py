@@ -293,11 +293,25 @@ def test_rates_of_runs_whose_logs_are_gone_are_refused_not_drawn_empty(small_log
     assert (tmp_path / "file").read_text() == "mine"
 
 
-def test_each_rate_keeps_its_colour_in_every_panel_whatever_order_its_run_logged_it(small_log, tmp_path, monkeypatch):
+@pytest.fixture
+def drawn_lines(monkeypatch):
+    """Every line the figures draw, as (its axes, its label, the colour it was given)."""
+    import matplotlib.axes
+
+    drawn = []
+    plot_line = matplotlib.axes.Axes.plot
+
+    def record(ax, *args, **kwargs):
+        drawn.append((ax, kwargs.get("label"), kwargs.get("color")))
+        return plot_line(ax, *args, **kwargs)
+
+    monkeypatch.setattr(matplotlib.axes.Axes, "plot", record)
+    return drawn
+
+
+def test_each_rate_keeps_its_colour_in_every_panel_whatever_order_its_run_logged_it(small_log, tmp_path, drawn_lines):
     """Panels side by side are read by colour: l_c is one colour in all of them, and so is each agent's share."""
     import csv
-
-    import matplotlib.axes
 
     from sb3_adama.plot import write_scalar_digest
 
@@ -316,14 +330,7 @@ def test_each_rate_keeps_its_colour_in_every_panel_whatever_order_its_run_logged
             writer = csv.DictWriter(file, fields)
             writer.writeheader()
             writer.writerows(rows)
-    drawn = []
-    plot_line = matplotlib.axes.Axes.plot
-
-    def record(ax, *args, **kwargs):
-        drawn.append((id(ax), kwargs.get("label"), kwargs.get("color")))
-        return plot_line(ax, *args, **kwargs)
-
-    monkeypatch.setattr(matplotlib.axes.Axes, "plot", record)
+    drawn = drawn_lines
     for kind in ("rates", "actor-rates"):
         drawn.clear()
         argv = [kind, "--input", str(runs["logged"]), "--input", str(runs["reversed"]), "--labels", "a,b"]
@@ -338,11 +345,9 @@ def test_each_rate_keeps_its_colour_in_every_panel_whatever_order_its_run_logged
             assert sorted(colours) == [(f"agent_{i}", f"C{i}") for i in range(len(labels))]
 
 
-def test_each_method_keeps_its_colour_in_every_panel_and_every_algorithms_figure(tmp_path, monkeypatch):
+def test_each_method_keeps_its_colour_in_every_panel_and_every_algorithms_figure(tmp_path, drawn_lines):
     """A method that one env (or one algorithm) lacks does not shift the others' colours."""
     import csv
-
-    import matplotlib.axes
 
     fields = ["algo", "env", "method", "seed", "timesteps", "episodes", "mean_return", "std_return"]
     runs = [("dop", "a", "late"), ("maddpg", "a", "sgd"), ("maddpg", "a", "adam"), ("maddpg", "b", "adam")]
@@ -353,14 +358,7 @@ def test_each_method_keeps_its_colour_in_every_panel_and_every_algorithms_figure
         for algo, env, method in runs:
             for seed in (0, 1):
                 writer.writerows([algo, env, method, seed, t, t / 10, seed + t / 100, 0.0] for t in (0, 100))
-    drawn = []
-    plot_line = matplotlib.axes.Axes.plot
-
-    def record(ax, *args, **kwargs):
-        drawn.append((ax.get_title(), kwargs.get("label"), kwargs.get("color")))
-        return plot_line(ax, *args, **kwargs)
-
-    monkeypatch.setattr(matplotlib.axes.Axes, "plot", record)
+    drawn = drawn_lines
     argv = ["curves", "--input", str(tmp_path / "runs"), "--output", str(tmp_path / "figures"), "--formats", "png"]
     assert main(argv) == 0
     colours = {label: {colour for _, line, colour in drawn if line == label} for _, label, _ in drawn}
