@@ -463,11 +463,12 @@ with actor_floor=0.5 without the contact forces" > "$TAB/ant_no_contact_final.md
     # Figure 9 again: the fig9 stage's runs with mujoco_learn's as they stood at FIG9_STEPS (an error says which
     # run is short of it; a method not finished in both is a blank cell and a missing line).
     if [ -f "$OUT/fig9/summary.csv" ] && [ -f "$OUT/mujoco_learn/summary.csv" ]; then
+        fig9_methods=sgd,rmsprop,adama,adam_fixed,adama_adam  # the paper's three, then Adam: one order, one colour each
         fig9=(--input "$OUT/fig9" --input "$OUT/mujoco_learn" --output "$FIG/fig9" --x timesteps --formats png
-              --until "${FIG9_STEPS:-100000}")
+              --until "${FIG9_STEPS:-100000}" --methods "$fig9_methods")
         $PY -m sb3_adama.plot curves rates "${fig9[@]}" > /dev/null || echo "collect: Figure 9 not drawn (above)" >&2
         $PY -m sb3_adama.experiments table "$OUT/fig9" "$OUT/mujoco_learn" --digits 1 --until "${FIG9_STEPS:-100000}" \
-            --env sb3_adama/HalfCheetah-2x3-v0,sb3_adama/Ant-4x2-v0 > "$TAB/fig9.md" \
+            --env sb3_adama/HalfCheetah-2x3-v0,sb3_adama/Ant-4x2-v0 --methods "$fig9_methods" > "$TAB/fig9.md" \
             || echo "collect: Figure 9's table not written (above)" >&2
         $PY docs/results/eval_table.py "$OUT/fig9" --every 10000 > "$TAB/fig9_evals.md"
         from_scalars "$TAB/fig9_directions.md" docs/results/directions.py "$OUT/fig9" --methods adama
