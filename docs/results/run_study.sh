@@ -30,6 +30,10 @@
 # Budgets (CPU, 2 cores): 1e4 episodes per MPE run, exploration annealed over 2e3 episodes (the paper: 1e4),
 # 16 env copies stepped together (16 episodes, then 16 gradient steps). Pass FULL=1 for the configs' own
 # budgets (5e4 episodes, exploration over 1e4 episodes, one env), the paper's setting.
+# Two stages side by side, one per core: `WORKERS=1 OMP_NUM_THREADS=1 bash docs/results/run_study.sh <stage>` in
+# each (a run that one of them trains is locked, and the other goes on to the next). Without OMP_NUM_THREADS=1
+# each single-worker run spreads its torch threads over both cores and the two slow each other many times (DOP
+# in Ant beside a second run, the untrained policy's 10 evaluation episodes: 139 s, against 13 s with it).
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/../.."
 PY=${PY:-.venv/bin/python}  # another interpreter: the tests pass one that only plans the runs (--dry-run)
