@@ -278,6 +278,25 @@ def test_a_run_another_process_is_training_is_left_to_it(tmp_path, capsys):
     assert (spec.path.parent / f".{spec.path.name}.lock").is_file()  # beside the run's folder, not in it
 
 
+def test_a_command_beside_another_training_says_to_cap_its_threads(tmp_path, capsys, monkeypatch):
+    """Two one-worker commands on one output and two cores: the one that meets the other's run says to cap threads."""
+    from sb3_adama.experiments import runner
+
+    spec = spec_for("gt", tmp_path, checkpoint_freq=0, timesteps=600)
+    monkeypatch.setattr(runner, "available_cores", lambda: 2)
+    for omp, warned in ((None, True), ("1", False), ("", True)):
+        if omp is None:
+            monkeypatch.delenv("OMP_NUM_THREADS", raising=False)
+        else:
+            monkeypatch.setenv("OMP_NUM_THREADS", omp)
+        with runner._training_lock(spec):  # the other command's run
+            assert runner.run_experiments([spec], tmp_path, workers=1, progress_bar=False) == []
+        err = capsys.readouterr().err
+        assert "left to it" in err
+        assert ("Start each with OMP_NUM_THREADS" in err) == warned, (omp, err)
+    assert not spec.path.exists()
+
+
 def test_a_run_waited_for_is_taken_from_the_process_that_trained_it(tmp_path, capsys):
     """What a grid's re-queued trial does (``wait=True``) while the trial's first worker still trains the run."""
     import threading

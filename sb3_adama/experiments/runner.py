@@ -385,6 +385,15 @@ def check_output_folder(output: str | pathlib.Path) -> None:
         ) from None
 
 
+# Said once by a one-worker command that meets a run another process trains, when nothing capped its threads.
+_SHARED_CORES_WARNING = (
+    "warning: {name} is being trained by another process on this output, and this command's runs use torch "
+    "threads on all {cores} cores beside it: two trainings spreading their threads over the same cores slow each "
+    "other many times. Start each with OMP_NUM_THREADS=<its share of the cores> (two commands on two cores: "
+    "OMP_NUM_THREADS=1), or run them as one command with --workers."
+)
+
+
 def run_experiments(
     specs: Sequence[RunSpec],
     output: str | pathlib.Path,
@@ -445,6 +454,8 @@ def run_experiments(
                         try:
                             finished(index, run_one(spec, report=_progress_report(bar, spec.name)))
                         except RunBusyError as busy:
+                            if not busy_runs and cores > 1 and not os.environ.get("OMP_NUM_THREADS"):
+                                print(_SHARED_CORES_WARNING.format(name=spec.name, cores=cores), file=sys.stderr)
                             busy_runs.append(str(busy))
                         except Exception as error:  # noqa: BLE001  (the other runs go on; reported at the end)
                             failures.append((spec, error))
