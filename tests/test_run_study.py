@@ -68,6 +68,17 @@ def test_the_mujoco_long_stage_plans_one_default_run_per_robot(tmp_path):
     assert long == [f"maddpg/sb3_adama-{robot}/adama_adam_floor/seed_0" for robot in robots]  # the default, floored
 
 
+def test_the_mujoco_default_stage_trains_the_floored_default_like_mujoco_longs_first_3e5_steps(tmp_path):
+    # Seed 0 of the goal's three is mujoco_long's run read at 3e5 steps: the two stages must train the same settings.
+    assert planned("mujoco_default", tmp_path) == [
+        f"maddpg/sb3_adama-HalfCheetah-2x3-v0/adama_adam_floor/seed_{seed}" for seed in (1, 2)
+    ]
+    default, long = (echoed(stage, tmp_path).splitlines()[0] for stage in ("mujoco_default", "mujoco_long"))
+    assert "--timesteps 300000" in default and "--timesteps 1000000" in long
+    same = lambda line: re.sub(r"--(timesteps|first-seed|output) \S+ ", "", line)  # noqa: E731
+    assert same(default) == same(long)
+
+
 def test_the_figure_9_stage_with_mujoco_learn_covers_five_methods_of_two_algorithms_in_two_robots(tmp_path):
     # Figure 9 reads mujoco_learn's runs at its budget (collect's --until): together they hold every method of both
     # algorithms in both robots for two seeds, and no run is planned by both stages.

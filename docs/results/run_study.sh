@@ -21,6 +21,7 @@
 #   bash docs/results/run_study.sh ant_layer_norm  # the 4x2 Ant default with a layer-normalized critic, 3 seeds
 #   bash docs/results/run_study.sh ant_no_contact  # the 4x2 Ant default without the contact forces in the observations
 #   bash docs/results/run_study.sh mujoco_long  # one seed of the default on to 1e6 steps per robot
+#   bash docs/results/run_study.sh mujoco_default  # MADDPG's default as it now is (floored) in HalfCheetah, seeds 1, 2
 #   bash docs/results/run_study.sh fig9        # Figure 9 at the learning configs' setting, 1e5 steps, 2 seeds
 #   bash docs/results/run_study.sh l2          # a diagnostic: AdaMa with the budget l = 0.02 instead of 0.01
 #   bash docs/results/run_study.sh collect     # the figures and tables of docs/RESULTS.md from the finished runs
@@ -221,6 +222,19 @@ mujoco_long)
             --seeds 1 --timesteps 1000000 --eval-freq 20000 --eval-episodes 10 --checkpoint-freq 50000 \
             --output "$OUT/mujoco_long" --no-save-model --no-progress-bar --workers 1 \
             --methods adama_adam_floor --controller l=0.002
+    done
+    ;;
+mujoco_default)
+    # Issue 16: MADDPG's goal in 2x3 HalfCheetah (5,000 at 3e5 steps over 3 seeds) was met by the default before the
+    # actor floor became part of it (mujoco_learn's adama_adam, actor_floor=0). The default as it now is
+    # (adama_adam_floor), the same settings and budget: seeds 1 and 2 here; seed 0 is mujoco_long's run, whose first
+    # 3e5 steps are this stage's run for seed 0 (collect reads it there with --until 300000). About 2 hours of one
+    # core per seed beside a second training.
+    for seed in ${DEFAULT_SEEDS:-1 2}; do
+        $PY -m sb3_adama.experiments run --algo maddpg --conf-file zoo_configs/maddpg_mujoco.yml \
+            --env sb3_adama/HalfCheetah-2x3-v0 --seeds 1 --first-seed "$seed" --timesteps 300000 --eval-freq 20000 \
+            --eval-episodes 10 --checkpoint-freq 50000 --output "$OUT/mujoco_default" --no-save-model \
+            --no-progress-bar --workers 1 --methods adama_adam_floor --controller l=0.002
     done
     ;;
 fig9)
@@ -430,6 +444,17 @@ collect)
     if [ -d "$OUT/mujoco_floor" ]; then
         $PY docs/results/eval_table.py "$OUT/mujoco_floor" --every 20000 > "$TAB/mujoco_floor.md"
         from_scalars "$TAB/mujoco_floor_directions.md" docs/results/directions.py "$OUT/mujoco_floor" --methods adama_adam
+    fi
+    # The default as it now is (with its actor floor) on to 1e6 steps, one seed per robot: its evaluations every 1e5
+    # steps and its split of ||l_a||, a run still training included (how far it has come).
+    if [ -d "$OUT/mujoco_long" ]; then
+        $PY docs/results/eval_table.py "$OUT/mujoco_long" --every 100000 > "$TAB/mujoco_long.md"
+        from_scalars "$TAB/mujoco_long_directions.md" docs/results/directions.py "$OUT/mujoco_long" \
+            --methods adama_adam_floor --running
+    fi
+    # MADDPG's floored default in HalfCheetah, seeds 1 and 2 (seed 0: mujoco_long's first 3e5 steps, above).
+    if [ -d "$OUT/mujoco_default" ]; then
+        $PY docs/results/eval_table.py "$OUT/mujoco_default" --every 20000 > "$TAB/mujoco_default.md"
     fi
     if [ -f "$OUT/mpe_floor/summary.csv" ] && [ -f "$OUT/mpe_floor_base/summary.csv" ]; then
         floor=("$OUT/mpe_floor_base" "$OUT/mpe_floor")
