@@ -228,7 +228,7 @@ mujoco_default)
     # Issue 16: MADDPG's goal in 2x3 HalfCheetah (5,000 at 3e5 steps over 3 seeds) was met by the default before the
     # actor floor became part of it (mujoco_learn's adama_adam, actor_floor=0). The default as it now is
     # (adama_adam_floor), the same settings and budget: seeds 1 and 2 here; seed 0 is mujoco_long's run, whose first
-    # 3e5 steps are this stage's run for seed 0 (collect reads it there with --until 300000). About 2 hours of one
+    # 3e5 steps are this stage's run for seed 0 (its evaluation at 3e5 in mujoco_long.md). About 2 hours of one
     # core per seed beside a second training.
     for seed in ${DEFAULT_SEEDS:-1 2}; do
         $PY -m sb3_adama.experiments run --algo maddpg --conf-file zoo_configs/maddpg_mujoco.yml \
