@@ -407,3 +407,36 @@ def test_the_directions_table_gives_each_agents_share_and_how_often_it_was_starv
     directions.main()
     out = capsys.readouterr().out
     assert "| DOP | HalfCheetah-2x3-v0 | adama_adam | 1 | – | agent_0 0.600 (0), agent_1 0.800 (0) |" in out
+
+
+def test_the_contributions_table_gives_the_median_over_seeds_or_one_row_per_seed(tmp_path, capsys):
+    import json
+    import sys
+
+    contributions = load("contributions")
+    # Seed 0's critic contribution sits at 2 m (l_c at its ceiling) throughout, seed 1's at 0.5 m.
+    for seed, ratio in ((0, 2.0), (1, 0.5)):
+        run = tmp_path / "maddpg" / "sb3_adama-HalfCheetah-2x3-v0" / "adama_adam" / f"seed_{seed}"
+        run.mkdir(parents=True)
+        settings = dict(algo="maddpg", env="sb3_adama/HalfCheetah-2x3-v0", method="adama_adam", seed=seed)
+        (run / "config.json").write_text(json.dumps({"settings": settings}))
+        (run / "done.json").write_text("{}")
+        rows = ["tag,step,value"]
+        rows += [f"adama/critic_contribution,{step},{ratio * 40.0}" for step in range(100)]
+        rows += [f"adama/m,{step},40.0" for step in range(100)]
+        (run / "scalars.csv").write_text("\n".join(rows) + "\n")
+    sys.argv = ["contributions.py", str(tmp_path), "--methods", "adama_adam"]
+    contributions.main()
+    out = capsys.readouterr().out
+    assert "| HalfCheetah-2x3-v0 | adama_adam | 2 |" + " 1.25 (0 / 50) |" * 4 in out
+    sys.argv.append("--per-seed")
+    contributions.main()
+    out = capsys.readouterr().out
+    assert "| HalfCheetah-2x3-v0 | adama_adam | 0 |" + " 2 (0 / 100) |" * 4 in out
+    assert "| HalfCheetah-2x3-v0 | adama_adam | 1 |" + " 0.5 (0 / 0) |" * 4 in out
+    (tmp_path / "maddpg" / "sb3_adama-HalfCheetah-2x3-v0" / "adama_adam" / "seed_1" / "done.json").unlink()  # training
+    contributions.main()
+    assert "| 1 |" not in capsys.readouterr().out
+    sys.argv.append("--running")
+    contributions.main()
+    assert "| HalfCheetah-2x3-v0 | adama_adam | 1 |" + " 0.5 (0 / 0) |" * 4 in capsys.readouterr().out

@@ -2,9 +2,10 @@
 The critic's contribution against AdaMa's m, phase by phase of training: for every (env, method) of a stage, the
 median over the logged updates of each phase of `critic_contribution / m` (the quantity eq. (2) clips to
 [ε, 1 − ε]), and the share of those updates where the clip holds l_c at its floor (ratio < ε) or its ceiling
-(ratio > 1 − ε). Each cell is the median over seeds. Reads the runs' tensorboard logs (adama/critic_contribution,
-adama/m), or where they are gone the numbers docs/results/scalar_digest.py kept from them (rates.json, at the ε it
-kept them for):
+(ratio > 1 − ε). Each cell is the median over seeds (``--per-seed``: one row per run, its seed in the seeds
+column), over the finished runs (``--running``: and the runs still training). Reads the runs' tensorboard logs
+(adama/critic_contribution, adama/m), or where they are gone the numbers docs/results/scalar_digest.py kept from
+them (rates.json, at the ε it kept them for):
 
     python docs/results/contributions.py runs/study/mpe --methods adama --epsilon 0.1
 """
@@ -54,30 +55,37 @@ def main() -> None:
     parser.add_argument("input", type=pathlib.Path, help="an `experiments run` output folder")
     parser.add_argument("--methods", default="adama", help="comma-separated methods (default: %(default)s)")
     parser.add_argument("--epsilon", type=float, default=0.1, help="AdaMa's ε (default: %(default)s)")
+    parser.add_argument("--per-seed", action="store_true", help="one row per run instead of the median over seeds")
+    parser.add_argument("--running", action="store_true", help="also the runs still training (their updates so far)")
     args = parser.parse_args()
     methods = args.methods.split(",")
-    rows: dict[tuple[str, str, str], list[list[tuple[float, float, float]]]] = {}
+    # Keyed by (algo, env, method), and by the seed too with --per-seed.
+    rows: dict[tuple, list[list[tuple[float, float, float]]]] = {}
     for run_dir, settings in run_folders(args.input):
-        if settings["method"] not in methods or not (run_dir / "done.json").is_file():
+        if settings["method"] not in methods or not ((run_dir / "done.json").is_file() or args.running):
             continue
         stats = run_phase_stats(run_dir, args.epsilon)
         if stats is not None:
             key = (settings.get("algo", "maddpg"), settings["env"], settings["method"])
+            if args.per_seed:
+                key += (int(settings["seed"]),)
             rows.setdefault(key, []).append(stats)
     names = [f"{start:.0%}–{stop:.0%}" for start, stop in PHASES]
     print(
         f"Median of critic contribution / m per phase of the logged updates (in brackets: % of updates with l_c at "
-        f"its floor, ratio < ε = {args.epsilon:g} / at its ceiling, ratio > 1 − ε); median over seeds.\n"
+        f"its floor, ratio < ε = {args.epsilon:g} / at its ceiling, ratio > 1 − ε); "
+        + ("one row per seed.\n" if args.per_seed else "median over seeds.\n")
     )
-    algos = {algo for algo, _, _ in rows}
-    print("| env | method | seeds | " + " | ".join(names) + " |")
+    algos = {key[0] for key in rows}
+    print(f"| env | method | {'seed' if args.per_seed else 'seeds'} | " + " | ".join(names) + " |")
     print("|---|---|---:|" + "---:|" * len(names))
-    order = sorted(rows, key=lambda key: (env_sort_key(key[1]), key))
-    for algo, env, method in order:
-        stats = np.median(np.array(rows[algo, env, method]), axis=0)  # (phase, stat) over seeds
+    for key in sorted(rows, key=lambda key: (env_sort_key(key[1]), key)):
+        algo, env, method = key[:3]
+        stats = np.median(np.array(rows[key]), axis=0)  # (phase, stat) over seeds
         cells = [f"{median:.3g} ({100 * low:.0f} / {100 * high:.0f})" for median, low, high in stats]
         name = f"{algo.upper()} {method}" if len(algos) > 1 else method
-        print(f"| {env_label(env)} | {name} | {len(rows[algo, env, method])} | " + " | ".join(cells) + " |")
+        seeds = key[3] if args.per_seed else len(rows[key])
+        print(f"| {env_label(env)} | {name} | {seeds} | " + " | ".join(cells) + " |")
 
 
 if __name__ == "__main__":
