@@ -145,6 +145,40 @@ def test_the_evaluations_table_has_a_row_per_run_and_the_last_evaluation_of_a_ru
     assert "| maddpg | HalfCheetah-2x3-v0 | adama_adam | 0 | at 10 | 5 | 50 |  |  |" in capsys.readouterr().out
 
 
+def test_the_evaluations_at_one_step_average_the_seeds_of_several_folders_running_runs_included(tmp_path, capsys):
+    import json
+    import sys
+
+    eval_table = load("eval_table")
+    header = "timesteps,episodes,mean_return,std_return,eval_episodes,wall_time_s\n"
+    # Seeds 1 and 2 finished at step 30 in one folder; seed 0 of a longer run, still training, in another; seed 3
+    # has not reached step 20 yet.
+    runs = (("short", 1, [0, 10, 100, 110], True), ("short", 2, [0, 20, 200, 210], True),
+            ("long", 0, [0, 30, 600, 700, 800], False), ("long", 3, [0, 5], False))  # fmt: skip
+    for folder, seed, returns, done in runs:
+        run = tmp_path / folder / "maddpg" / "sb3_adama-HalfCheetah-2x3-v0" / "adama_adam_floor" / f"seed_{seed}"
+        run.mkdir(parents=True)
+        config = dict(algo="maddpg", env="sb3_adama/HalfCheetah-2x3-v0", method="adama_adam_floor", seed=seed)
+        (run / "config.json").write_text(json.dumps({"settings": config}))
+        rows = [f"{10 * k},{k},{r},0,2,1\n" for k, r in enumerate(returns)]
+        (run / "evaluations.csv").write_text(header + "".join(rows))
+        if done:
+            (run / "done.json").write_text("{}")
+    sys.argv = ["eval_table.py", str(tmp_path / "short"), str(tmp_path / "long"), "--every", "10", "--at", "20"]
+    assert eval_table.main() == 0
+    row = "| maddpg | HalfCheetah-2x3-v0 | adama_adam_floor | 3 | 300.0 ± 152.8 | 0: 600.0, 1: 100.0, 2: 200.0 | 3 |"
+    assert row in capsys.readouterr().out  # mean of 100, 200, 600; s.e. = std (ddof 1) / sqrt(3)
+    # The same run given twice would count a seed twice: refused.
+    sys.argv = ["eval_table.py", str(tmp_path / "short"), str(tmp_path / "short"), "--at", "20", "--every", "10"]
+    with pytest.raises(SystemExit):
+        eval_table.main()
+    assert "seed 1 is in two of the folders" in capsys.readouterr().err
+    sys.argv = ["eval_table.py", str(tmp_path / "short"), "--at", "15", "--every", "10"]
+    with pytest.raises(SystemExit):
+        eval_table.main()
+    assert "multiple of --every" in capsys.readouterr().err
+
+
 def test_the_sweep_goal_is_judged_only_over_every_budget_of_the_sweep(tmp_path):
     goal = load("goal")
     header = "algo,env,method,seed,timesteps,episodes,n_updates,final_mean_return,final_std_return,best_mean_return,"

@@ -228,8 +228,8 @@ mujoco_default)
     # Issue 16: MADDPG's goal in 2x3 HalfCheetah (5,000 at 3e5 steps over 3 seeds) was met by the default before the
     # actor floor became part of it (mujoco_learn's adama_adam, actor_floor=0). The default as it now is
     # (adama_adam_floor), the same settings and budget: seeds 1 and 2 here; seed 0 is mujoco_long's run, whose first
-    # 3e5 steps are this stage's run for seed 0 (its evaluation at 3e5 in mujoco_long.md). About 2 hours of one
-    # core per seed beside a second training.
+    # 3e5 steps are this stage's run for seed 0 (collect's mujoco_default_goal.md reads the three seeds at 3e5). About
+    # 2 hours of one core per seed beside a second training.
     for seed in ${DEFAULT_SEEDS:-1 2}; do
         $PY -m sb3_adama.experiments run --algo maddpg --conf-file zoo_configs/maddpg_mujoco.yml \
             --env sb3_adama/HalfCheetah-2x3-v0 --seeds 1 --first-seed "$seed" --timesteps 300000 --eval-freq 20000 \
@@ -455,6 +455,9 @@ collect)
     # MADDPG's floored default in HalfCheetah, seeds 1 and 2 (seed 0: mujoco_long's first 3e5 steps, above).
     if [ -d "$OUT/mujoco_default" ]; then
         $PY docs/results/eval_table.py "$OUT/mujoco_default" --every 20000 > "$TAB/mujoco_default.md"
+        # The goal's three seeds at 3e5 steps: these two and mujoco_long's seed 0 (which trains on, so not summed).
+        $PY docs/results/eval_table.py "$OUT/mujoco_default" "$OUT/mujoco_long" --at 300000 \
+            --env sb3_adama/HalfCheetah-2x3-v0 > "$TAB/mujoco_default_goal.md"
     fi
     if [ -f "$OUT/mpe_floor/summary.csv" ] && [ -f "$OUT/mpe_floor_base/summary.csv" ]; then
         floor=("$OUT/mpe_floor_base" "$OUT/mpe_floor")
