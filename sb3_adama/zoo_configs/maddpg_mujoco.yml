@@ -21,7 +21,8 @@
 # controller at l = 2e-3 (AdaMa steering Adam, each actor's share of ||l_a|| at least 0.5 / sqrt(N)), fixed is Adam
 # at 1e-3 for the critic and for each actor. The returns above were measured before that floor became part of the
 # default (actor_floor: 0, eq. (1) as written: the study's method adama_adam); add `actor_floor: 0.0` to adama's
-# settings for that controller.
+# settings for that controller. With the floor, this entry's adama in HalfCheetah: 5,611 +- 658 at 3e5 (three seeds;
+# the goal met; docs/RESULTS.md, "The default on to 10^6 steps").
 
 # 2-agent HalfCheetah (2x3); horizon 1000.
 sb3_adama/HalfCheetah-2x3-v0:
