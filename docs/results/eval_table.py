@@ -106,11 +106,11 @@ def main() -> int:
         parser.error(f"--at must be an env step >= 0 and a multiple of --every ({args.every:,}), got {args.at:,}")
     _, table = rows(args.input, args.every)
     if args.env:
-        table = [
-            (labels, kept) for labels, kept in table if labels[1] in {env_label(env) for env in args.env.split(",")}
-        ]
+        envs = {env_label(env) for env in args.env.split(",")}
+        table = [(labels, kept) for labels, kept in table if labels[1] in envs]
     if args.methods:
-        table = [(labels, kept) for labels, kept in table if labels[2] in args.methods.split(",")]
+        methods = set(args.methods.split(","))
+        table = [(labels, kept) for labels, kept in table if labels[2] in methods]
     if not table:
         parser.error(f"no evaluations.csv under {', '.join(map(str, args.input))} (of those envs and methods)")
     if args.at is not None:
